@@ -1,0 +1,391 @@
+"""The path-planning objective: B-spline trajectory, cost (section 5.5), constraints (section 5.4).
+
+Decision vector (what an optimiser sees): ``num_waypoints`` ordered waypoints between the start
+and the goal, flattened: ``[num_waypoints * ndim]`` (x, y in 2-D; x, y, z in 3-D), by default
+as offsets from evenly spaced points of the straight start-goal line (``frame="line"``; see
+:func:`decode`; ``"absolute"`` takes world coordinates). The
+trajectory is the cubic B-spline through start, waypoints and goal (section 5.2), evaluated at
+``num_samples`` points by the constant matrix of :mod:`jiwoa.uav.spline`.
+
+Everything below is computed on the polyline through those dense samples (segments
+``t = 1 .. M-1`` between samples ``x_{t-1}`` and ``x_t``):
+
+* **clearance** of a segment: a certified lower bound of the distance from every point of the
+  segment to the nearest obstacle surface. Spheres and 2-D circles: the exact point-segment
+  distance. Capped vertical cylinders: ``max(radial, vertical)`` excess of the segment, a lower
+  bound that is exact for full-height columns. Terrain: the vertical clearance
+  ``z - ground(x, y)`` at both ends, lowered by the ground's Lipschitz bound over the segment,
+  ``(c_a + c_b - |dz| - L_g |dxy|) / 2``. A segment is in collision when its clearance is below
+  the scene's ``safety_radius``; because the bound is certified, a path through an obstacle is
+  never reported feasible.
+* **F1 threat** (5.5), as printed, with ``d_tb`` = the clearance of segment t (>= 0) and
+  ``d_{t,t-1}`` its length: ``d cos(pi d_tb / 3 d_min)`` up to ``d_min``,
+  ``(sqrt 3 / 3) d cos(pi d_tb / 6 d_min)`` up to ``3 d_min``, 0 beyond.
+* **F2 length** (5.5): the sum of segment lengths.
+* **F3 altitude** (5.5), read as DESIGN.md section 3 fixes it: ``dz^2 / (1 - cos(2 pi (z - H_min)
+  / (H_max - H_min)))``, the denominator floored at ``ALTITUDE_FLOOR`` (the printed ``1 + cos``
+  is zero at mid-band). 2-D scenes: F3 = 0.
+* **Constraints** (5.4): altitude band on every sample (3-D); turning angle ``beta_i`` at every
+  waypoint, the angle between the horizontal projections of consecutive node segments
+  (start, waypoints, goal), ``<= max_turn`` (the printed f1/f2 is garbled; DESIGN.md section 3);
+  pitch ``atan2(|dz|, |dxy|)`` of every dense segment ``<= max_pitch`` (measured as the climb in
+  excess, ``|dz| - tan(max_pitch) |dxy|``); every sample inside the box; no collision.
+  Violations are summed as non-negative measures (lengths; turning radians scaled by the box
+  diagonal / pi), reported separately and added to the cost as
+  ``penalty * V' + infeasible * diagonal * [V' > 0]``, where V' measures the same constraints
+  tightened by ``margin`` (length units; angles by margin / diagonal): the optimiser aims a
+  little inside every limit, and feasibility is judged at the limit itself.
+
+Everything is finite with finite gradients for every finite input (norms and angles of zero
+vectors are guarded); tested.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jiwoa.core import Problem
+from jiwoa.uav import spline
+from jiwoa.uav.scene import Scene, ground_height
+
+__all__ = ["PathConfig", "CostParams", "PathTerms", "PathData", "PathCost", "evaluate",
+           "decode", "encode", "path_problem", "FRAMES", "ALTITUDE_FLOOR", "AHP_WEIGHTS"]
+
+AHP_WEIGHTS = (0.3531, 0.4519, 0.1950)  # section 5.5
+ALTITUDE_FLOOR = 1e-2  # floor of F3's denominator 1 - cos(.)
+FRAMES = ("line", "absolute")
+
+
+@dataclasses.dataclass(frozen=True)
+class PathConfig:
+    """Static shape of a path problem: waypoints between start and goal, dense samples."""
+
+    num_waypoints: int = 8
+    num_samples: int = 128
+    frame: str = "line"
+
+    def __post_init__(self):
+        n, m = self.num_waypoints, self.num_samples
+        if self.frame not in FRAMES:
+            raise ValueError(f"frame must be one of {', '.join(FRAMES)}; got {self.frame!r}")
+        if not isinstance(n, int) or isinstance(n, bool) or not 2 <= n <= 256:
+            raise ValueError(f"num_waypoints must be an integer in [2, 256]; got {n!r}")
+        if not isinstance(m, int) or isinstance(m, bool) or not n + 2 <= m <= 100_000:
+            raise ValueError(f"num_samples must be an integer in [num_waypoints + 2 = {n + 2}, "
+                             f"100000]; got {m!r}")
+
+
+class CostParams(NamedTuple):
+    """Dynamic cost numbers (changing them never recompiles). Angles in radians."""
+
+    w_threat: Any = AHP_WEIGHTS[0]
+    w_length: Any = AHP_WEIGHTS[1]
+    w_altitude: Any = AHP_WEIGHTS[2]
+    d_min: Any = 2.0
+    max_turn: Any = math.radians(60.0)
+    max_pitch: Any = math.radians(45.0)
+    penalty: Any = 100.0
+    infeasible: Any = 1.0
+    margin: Any = 0.01
+
+
+def check_cost_params(p: CostParams) -> None:
+    """ValueError naming the field unless every cost parameter is finite and in range."""
+    for name, value in p._asdict().items():
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != () or not np.isfinite(arr):
+            raise ValueError(f"cost parameter {name} must be a finite number; got {value!r}")
+        if arr < 0:
+            raise ValueError(f"cost parameter {name} must be >= 0; got {value!r}")
+    if float(p.d_min) <= 0:
+        raise ValueError(f"cost parameter d_min must be > 0; got {p.d_min!r}")
+    if not 0 < float(p.max_turn) <= math.pi:
+        raise ValueError(f"cost parameter max_turn must be in (0, pi] radians; got "
+                         f"{p.max_turn!r}")
+    if not 0 < float(p.max_pitch) < math.pi / 2:
+        raise ValueError(f"cost parameter max_pitch must be in (0, pi/2) radians; got "
+                         f"{p.max_pitch!r}")
+
+
+class PathData(NamedTuple):
+    """What the path fitness reads besides the decision vector (``Problem.data``)."""
+
+    scene: Scene
+    params: CostParams
+
+
+class PathTerms(NamedTuple):
+    """Every term of one path's cost, and its constraint measures (each >= 0)."""
+
+    cost: jax.Array
+    threat: jax.Array           # F1
+    length: jax.Array           # F2
+    altitude: jax.Array         # F3
+    penalty: jax.Array
+    collision: jax.Array        # sum over segments of max(safety_radius - clearance, 0)
+    band: jax.Array             # altitude band violation
+    bounds: jax.Array           # samples outside the box
+    turn: jax.Array             # sum of max(beta_i - max_turn, 0), radians
+    pitch: jax.Array            # sum of max(|dz| - tan(max_pitch) |dxy|, 0), length
+    feasible: jax.Array         # bool: every measure is zero
+    min_clearance: jax.Array    # smallest certified segment clearance
+    max_turn: jax.Array         # radians
+    mean_turn: jax.Array
+    max_pitch: jax.Array
+
+
+def _safe_norm(v, axis=-1):
+    s = jnp.sum(v * v, axis=axis)
+    pos = s > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+
+
+def _safe_atan2(y, x):
+    """atan2 with atan2(0, 0) = 0 and a zero (not NaN) gradient there."""
+    zero = (y == 0) & (x == 0)
+    return jnp.where(zero, 0.0, jnp.arctan2(jnp.where(zero, 0.0, y), jnp.where(zero, 1.0, x)))
+
+
+def decode(x: jax.Array, scene: Scene, config: PathConfig) -> jax.Array:
+    """Decision vector -> nodes ``[num_waypoints + 2, 3]``: start, waypoints, goal.
+
+    ``frame="line"``: waypoint i = start + i/(n+1) (goal - start) + offset_i (the vector holds
+    the offsets, so its origin is the straight line); ``"absolute"``: the coordinates.
+    """
+    n = config.num_waypoints
+    way = x.reshape(n, scene.ndim)
+    if scene.ndim == 2:
+        way = jnp.concatenate([way, jnp.zeros((n, 1), x.dtype)], axis=1)
+    start = scene.start.astype(x.dtype)
+    goal = scene.goal.astype(x.dtype)
+    if config.frame == "line":
+        frac = jnp.arange(1, n + 1, dtype=x.dtype)[:, None] / (n + 1)
+        way = way + start[None] + frac * (goal - start)[None]
+    return jnp.concatenate([start[None], way, goal[None]], axis=0)
+
+
+def encode(nodes_or_waypoints, scene: Scene, config: PathConfig) -> np.ndarray:
+    """Waypoints ``[n, ndim]`` (world coordinates) -> the decision vector (NumPy)."""
+    way = np.asarray(nodes_or_waypoints, dtype=np.float64)[:, : scene.ndim]
+    if config.frame == "line":
+        n = config.num_waypoints
+        start = np.asarray(scene.start, dtype=np.float64)[: scene.ndim]
+        goal = np.asarray(scene.goal, dtype=np.float64)[: scene.ndim]
+        frac = np.arange(1, n + 1)[:, None] / (n + 1)
+        way = way - start - frac * (goal - start)
+    return way.reshape(-1)
+
+
+def spline_matrix(config: PathConfig, dtype) -> jax.Array:
+    return jnp.asarray(spline.interpolation_matrix(config.num_waypoints + 2, config.num_samples),
+                       dtype=dtype)
+
+
+def sample(nodes: jax.Array, config: PathConfig) -> jax.Array:
+    """Dense spline samples ``[num_samples, 3]`` through the nodes (section 5.2)."""
+    return spline_matrix(config, nodes.dtype) @ nodes
+
+
+def _rows(nodes: jax.Array, config: PathConfig) -> list[jax.Array]:
+    """The dense samples as three ``[num_samples]`` coordinate rows (x, y, z).
+
+    Everything downstream works on coordinate rows and ``[segments, obstacles]`` planes:
+    XLA's CPU code is many times slower on arrays whose minor axis has 2 or 3 entries.
+    """
+    S = spline_matrix(config, nodes.dtype)
+    return [S @ nodes[:, k] for k in range(3)]
+
+
+def segment_clearance(a, b, scene: Scene) -> jax.Array:
+    """Certified lower bound of the obstacle and terrain clearance of segments ``a -> b``.
+
+    ``a``, ``b``: ``[S, 3]`` arrays or lists of three ``[S]`` coordinate rows; returns ``[S]``.
+    See the module docstring for each shape. Obstacles are visited by a ``fori_loop`` over the
+    slots (masked slots are skipped), each step elementwise on the ``[S]`` rows: XLA's CPU code
+    is several times slower on ``[S, K]`` planes reduced over a short minor axis.
+    """
+    if not isinstance(a, (list, tuple)):
+        a = [a[:, k] for k in range(3)]
+        b = [b[:, k] for k in range(3)]
+    dt = a[0].dtype
+    ab = [v - u for u, v in zip(a, b)]
+    best = jnp.full(a[0].shape, jnp.asarray(1e30, dt), dt)
+    if scene.spheres.shape[0]:
+        sph = scene.spheres.astype(dt)
+        inv = _inverse_square(ab)
+
+        def sphere(k, acc):
+            d = _segment_ball_distance(a, ab, inv, sph[k, :3], sph[k, 3])
+            return jnp.where(scene.sphere_mask[k], jnp.minimum(acc, d), acc)
+
+        best = jax.lax.fori_loop(0, sph.shape[0], sphere, best)
+    if scene.cylinders.shape[0]:
+        cyl = scene.cylinders.astype(dt)
+        inv = _inverse_square(ab[:2])
+        zlo = jnp.minimum(a[2], b[2])
+        zhi = jnp.maximum(a[2], b[2])
+
+        def cylinder(k, acc):
+            q = _segment_ball_distance(a[:2], ab[:2], inv, cyl[k, :2], cyl[k, 4])
+            w = jnp.maximum(cyl[k, 2] - zhi, zlo - cyl[k, 3])
+            return jnp.where(scene.cylinder_mask[k], jnp.minimum(acc, jnp.maximum(q, w)), acc)
+
+        best = jax.lax.fori_loop(0, cyl.shape[0], cylinder, best)
+    if scene.has_terrain:
+        t = jax.tree_util.tree_map(lambda v: v.astype(dt) if v.dtype != jnp.bool_ else v,
+                                   scene.terrain)
+        ca = a[2] - ground_height(t, a[0], a[1])
+        cb = b[2] - ground_height(t, b[0], b[1])
+        slack = jnp.abs(ab[2]) + t.lipschitz * _norm_rows(ab[:2])
+        best = jnp.minimum(best, 0.5 * (ca + cb - slack))
+    return best
+
+
+def _norm_rows(rows):
+    s = sum(r * r for r in rows)
+    pos = s > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+
+
+def _inverse_square(ab):
+    l2 = sum(v * v for v in ab)
+    return 1.0 / jnp.where(l2 > 0, l2, 1.0)
+
+
+def _segment_ball_distance(a, ab, inv, center, radius):
+    """Distance ``[S]`` from segments ``a + s ab`` (s in [0, 1]) to one ball, coordinates as
+    rows; exact (the closest point of the segment)."""
+    ac = [center[k] - u for k, u in enumerate(a)]
+    s = jnp.clip(sum(u * v for u, v in zip(ac, ab)) * inv, 0.0, 1.0)
+    return _norm_rows([u - s * v for u, v in zip(ac, ab)]) - radius
+
+
+def _threat(seg_len, clearance, d_min):
+    """Section 5.5's q_t for every segment (continuous at d_min and 3 d_min).
+
+    One cosine: with c = cos(pi d / 6 d_min), cos(pi d / 3 d_min) = 2 c^2 - 1.
+    """
+    d = jnp.maximum(clearance, 0.0)
+    c = jnp.cos(jnp.pi * d / (6.0 * d_min))
+    near = seg_len * (2.0 * c * c - 1.0)
+    mid = (math.sqrt(3.0) / 3.0) * seg_len * c
+    return jnp.where(d <= d_min, near, jnp.where(d <= 3.0 * d_min, mid, 0.0))
+
+
+def evaluate(x: jax.Array, scene: Scene, params: CostParams, config: PathConfig) -> PathTerms:
+    """Every cost term and constraint measure of one decision vector (jit/vmap/grad-able)."""
+    dt = x.dtype
+    p = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dt), params)
+    nodes = decode(x, scene, config)
+    pts = _rows(nodes, config)                                       # 3 x [M]
+    a = [r[:-1] for r in pts]
+    b = [r[1:] for r in pts]
+    seg = [v - u for u, v in zip(a, b)]
+    seg_len = _norm_rows(seg)
+    horiz = _norm_rows(seg[:2])
+    clear = segment_clearance(a, b, scene)
+    safety = scene.safety_radius.astype(dt)
+    lower = scene.lower.astype(dt)
+    upper = scene.upper.astype(dt)
+    diag = _safe_norm(upper - lower)
+    nd = scene.ndim
+
+    threat = jnp.sum(_threat(seg_len, clear, p.d_min))               # F1 (5.5)
+    length = jnp.sum(seg_len)                                        # F2 (5.5)
+    # Each constraint twice: judged at its limit (reported, `feasible`) and, for the penalty,
+    # at the limit tightened by `margin`, so that a path the optimiser left exactly on a
+    # limit cannot turn infeasible from a rounding difference between two compiled programs.
+    m = p.margin
+    collision = jnp.sum(jnp.maximum(safety - clear, 0.0))
+    collision_m = jnp.sum(jnp.maximum(safety + m - clear, 0.0))
+
+    def outside(lo, hi, vals, mm):
+        return jnp.sum(jnp.maximum(lo + mm - vals, 0.0) + jnp.maximum(vals - hi + mm, 0.0))
+
+    bounds = sum(outside(lower[k], upper[k], pts[k], 0.0) for k in range(nd))
+    bounds_m = sum(outside(lower[k], upper[k], pts[k], m) for k in range(nd))
+    # turning angle at every waypoint (5.4), horizontal projection of the node polygon
+    u = nodes[1:-1, :2] - nodes[:-2, :2]
+    v = nodes[2:, :2] - nodes[1:-1, :2]
+    cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    beta = _safe_atan2(jnp.abs(cross), jnp.sum(u * v, axis=-1))
+    turn = jnp.sum(jnp.maximum(beta - p.max_turn, 0.0))
+    turn_m = jnp.sum(jnp.maximum(beta - p.max_turn + m / diag, 0.0))
+    if nd == 3:
+        h0 = scene.altitude[0].astype(dt)
+        h1 = scene.altitude[1].astype(dt)
+        z = pts[2]
+        dz = seg[2]
+        phase = 2.0 * jnp.pi * (b[2] - h0) / (h1 - h0)
+        denom = jnp.maximum(1.0 - jnp.cos(phase), ALTITUDE_FLOOR)   # DESIGN.md 3: 1 - cos
+        altitude = jnp.sum(dz * dz / denom)                          # F3 (5.5)
+        band = outside(h0, h1, z, 0.0)
+        band_m = outside(h0, h1, z, m)
+        # pitch (5.4): mu_t = atan2(|dz|, |dxy|) <= max_pitch  <=>  |dz| <= tan(max_pitch) |dxy|
+        climb = jnp.abs(dz) - jnp.tan(p.max_pitch) * horiz
+        pitch = jnp.sum(jnp.maximum(climb, 0.0))
+        pitch_m = jnp.sum(jnp.maximum(climb + m / diag * seg_len, 0.0))
+        sin_mu = jnp.abs(dz) / jnp.where(seg_len > 0, seg_len, 1.0)
+        max_pitch = jnp.arcsin(jax.lax.stop_gradient(jnp.clip(jnp.max(sin_mu), 0.0, 1.0)))
+    else:
+        zero = jnp.zeros((), dt)
+        altitude = band = band_m = pitch = pitch_m = max_pitch = zero
+    violation = collision + band + bounds + pitch + turn * diag / jnp.pi
+    violation_m = collision_m + band_m + bounds_m + pitch_m + turn_m * diag / jnp.pi
+    feasible = violation <= 0
+    penalty = (p.penalty * violation_m
+               + p.infeasible * diag * jnp.where(violation_m <= 0, 0.0, 1.0))
+    cost = p.w_threat * threat + p.w_length * length + p.w_altitude * altitude + penalty
+    return PathTerms(cost=cost, threat=threat, length=length, altitude=altitude, penalty=penalty,
+                     collision=collision, band=band, bounds=bounds, turn=turn, pitch=pitch,
+                     feasible=feasible, min_clearance=jnp.min(clear), max_turn=jnp.max(beta),
+                     mean_turn=jnp.mean(beta), max_pitch=max_pitch)
+
+
+@dataclasses.dataclass(frozen=True)
+class PathCost:
+    """The fitness ``x, PathData -> cost`` (hashable by its config: one compile per shape)."""
+
+    config: PathConfig
+
+    def __call__(self, x, data: PathData):
+        return evaluate(x, data.scene, data.params, self.config).cost
+
+
+def decision_bounds(scene: Scene, config: PathConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Box of the decision vector.
+
+    ``"absolute"``: the scene box per waypoint (z: the altitude band). ``"line"``: offsets of
+    plus or minus half the box's extent on each axis (z: half the altitude band), so a
+    waypoint in the middle of the line reaches the whole box; a waypoint that leaves the
+    box is penalised (``bounds``).
+    """
+    lo = np.asarray(scene.lower, dtype=np.float64)[: scene.ndim].copy()
+    hi = np.asarray(scene.upper, dtype=np.float64)[: scene.ndim].copy()
+    if scene.ndim == 3:
+        lo[2], hi[2] = np.asarray(scene.altitude, dtype=np.float64)
+    if config.frame == "line":
+        half = 0.5 * (hi - lo)
+        lo, hi = -half, half
+    return np.tile(lo, config.num_waypoints), np.tile(hi, config.num_waypoints)
+
+
+def path_problem(scene: Scene, config: PathConfig = PathConfig(),
+                 params: CostParams = CostParams()) -> Problem:
+    """The path problem as a :class:`jiwoa.Problem` (``data`` = scene and cost params)."""
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a jiwoa.uav.Scene; got {type(scene).__name__}")
+    if not isinstance(config, PathConfig):
+        raise TypeError(f"config must be a PathConfig; got {type(config).__name__}")
+    check_cost_params(params)
+    lo, hi = decision_bounds(scene, config)
+    dt = np.asarray(scene.lower).dtype
+    return Problem(fitness=PathCost(config), lower=jnp.asarray(lo, dt), upper=jnp.asarray(hi, dt),
+                   name=f"path:{scene.name}", data=PathData(scene, CostParams(*(
+                       jnp.asarray(v, dt) for v in params))))

@@ -1,0 +1,521 @@
+"""UAV environments (section 5.1): fixed-capacity pytrees built from a TOML table or a seed.
+
+A :class:`Scene` holds everything the path cost needs as arrays, so scenes of the same kind and
+the same obstacle capacities share one compiled program::
+
+    lower, upper [3]        the flight box (2-D scenes: z = 0 in both)
+    start, goal [3]
+    safety_radius []        a sample closer than this to any surface is a collision
+    altitude [2]            (H_min, H_max), section 5.4's band; 2-D scenes: (-inf, inf) unused
+    spheres [Ks, 4]         (x, y, z, r)                      + sphere_mask [Ks]
+    cylinders [Kc, 5]       (x, y, z_bottom, z_top, r), axis vertical  + cylinder_mask [Kc]
+    terrain                 :class:`Terrain` (used when ``has_terrain``)
+
+A 2-D circle is a cylinder from -1e6 to 1e6 (the 2-D plane is z = 0). The static part of a
+scene (``kind``, ``ndim``, ``has_terrain``, ``name``) is pytree metadata.
+
+Kinds:
+  ``2d``         a plane with circular obstacles;
+  ``3d``         a box with spherical obstacles above the ground;
+  ``terrain``    section 5.1's ground z(x, y) (sinusoids + Gaussian peaks) and optional spheres;
+  ``warehouse``  a floor with rows of shelf columns (cylinders) separated by aisles, a ceiling,
+                 a start at a dock and a goal at a shelf.
+
+Distances (used by ``jiwoa.uav.path``): a sphere's is exact; a capped vertical cylinder's is
+``max(radial, vertical)`` excess, exact beside and above/below it and an *under*-estimate near
+its rims (conservative); the terrain's is the vertical clearance ``z - ground(x, y)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Scene", "Terrain", "SceneError", "KINDS", "parse_scene", "scene_to_dict",
+           "ground_height", "terrain_lipschitz", "FAR"]
+
+KINDS = ("2d", "3d", "terrain", "warehouse")
+FAR = 1.0e6  # the half-height of a 2-D circle's cylinder
+
+
+class SceneError(ValueError):
+    """A bad scene: names the key and what is accepted."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Terrain:
+    """Section 5.1's ground, in world units::
+
+        ground(x, y) = base + amplitude * z0(x / scale, y / scale)
+                       + sum_i h_i exp(-((x - x_i) / xs_i)^2 - ((y - y_i) / ys_i)^2)
+        z0(x, y) = sin(y + a) + b sin x + c cos(d r) + e cos y + f sin(f r) + g cos y,  r = |(x, y)|
+
+    The peaks are read with x and y in their places (DESIGN.md section 3: the printed formula
+    swaps them). ``coef`` = (a, b, c, d, e, f, g); ``peaks [P, 5]`` = (x, y, h, xs, ys) with a
+    mask; ``lipschitz`` bounds |grad ground| (computed on the host from the coefficients).
+    """
+
+    coef: Any
+    scale: Any
+    amplitude: Any
+    base: Any
+    peaks: Any
+    peak_mask: Any
+    lipschitz: Any
+
+
+jax.tree_util.register_dataclass(
+    Terrain, data_fields=["coef", "scale", "amplitude", "base", "peaks", "peak_mask",
+                          "lipschitz"], meta_fields=[])
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    lower: Any
+    upper: Any
+    start: Any
+    goal: Any
+    safety_radius: Any
+    altitude: Any
+    spheres: Any
+    sphere_mask: Any
+    cylinders: Any
+    cylinder_mask: Any
+    terrain: Terrain
+    kind: str = "2d"
+    ndim: int = 2
+    has_terrain: bool = False
+    name: str = "scene"
+
+    @property
+    def diagonal(self) -> float:
+        return float(np.linalg.norm(np.asarray(self.upper) - np.asarray(self.lower)))
+
+    def with_endpoints(self, start, goal) -> "Scene":
+        """The same scene with other start and goal arrays (a pick task; may be batched)."""
+        return dataclasses.replace(self, start=start, goal=goal)
+
+
+jax.tree_util.register_dataclass(
+    Scene,
+    data_fields=["lower", "upper", "start", "goal", "safety_radius", "altitude", "spheres",
+                 "sphere_mask", "cylinders", "cylinder_mask", "terrain"],
+    meta_fields=["kind", "ndim", "has_terrain", "name"])
+
+
+# ----------------------------------------------------------------------------------------------
+# Ground height (section 5.1), jax.numpy; also used on NumPy arrays on the host.
+
+
+def _safe_radius(x, y, xp):
+    s = x * x + y * y
+    pos = s > 0
+    return xp.where(pos, xp.sqrt(xp.where(pos, s, 1.0)), 0.0)
+
+
+def ground_height(terrain: Terrain, x, y, xp=jnp):
+    """Terrain height at (x, y) (section 5.1); finite with finite gradients everywhere."""
+    a, b, c, d, e, f, g = (terrain.coef[..., i] for i in range(7))
+    u = x / terrain.scale
+    v = y / terrain.scale
+    r = _safe_radius(u, v, xp)
+    z0 = (xp.sin(v + a) + b * xp.sin(u) + c * xp.cos(d * r) + e * xp.cos(v)
+          + f * xp.sin(f * r) + g * xp.cos(v))
+    if xp is np:
+        px, py, ph, sx, sy = (terrain.peaks[..., i] for i in range(5))
+        xe, ye = np.expand_dims(x, -1), np.expand_dims(y, -1)
+        each = ph * np.exp(-((xe - px) / sx) ** 2 - ((ye - py) / sy) ** 2)
+        peaks = np.sum(np.where(terrain.peak_mask, each, 0.0), axis=-1)
+    else:  # a loop over the peak slots: elementwise on x, y (fast on XLA's CPU)
+        def peak(k, acc):
+            px, py, ph, sx, sy = (terrain.peaks[k, i] for i in range(5))
+            h = ph * jnp.exp(-((x - px) / sx) ** 2 - ((y - py) / sy) ** 2)
+            return acc + jnp.where(terrain.peak_mask[k], h, 0.0)
+
+        peaks = jax.lax.fori_loop(0, terrain.peaks.shape[0], peak, jnp.zeros_like(z0))
+    return terrain.base + terrain.amplitude * z0 + peaks
+
+
+def terrain_lipschitz(coef, scale, amplitude, peaks) -> float:
+    """An upper bound of |grad ground(x, y)| (term by term; peaks: h sqrt(2/e) / min spread)."""
+    a, b, c, d, e, f, g = (float(v) for v in coef)
+    base = 1.0 + abs(b) + abs(c * d) + abs(e) + f * f + abs(g)
+    bound = abs(float(amplitude)) * base / float(scale)
+    for _, _, h, sx, sy in np.asarray(peaks, dtype=np.float64).reshape(-1, 5):
+        bound += abs(h) * math.sqrt(2.0 / math.e) / min(sx, sy)
+    return bound
+
+
+# ----------------------------------------------------------------------------------------------
+# Parsing
+
+
+def _fail(where: str, msg: str):
+    raise SceneError(f"{where}: {msg}")
+
+
+def _number(raw: Mapping, key: str, where: str, default=None, *, low=None, high=None,
+            low_open=False):
+    if key not in raw:
+        if default is None:
+            _fail(where, f"missing key {key!r}")
+        return float(default)
+    value = raw[key]
+    if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(value):
+        _fail(where, f"key {key!r} must be a finite number; got {value!r}")
+    value = float(value)
+    if low is not None and (value < low or (low_open and value == low)):
+        rng = f"> {low}" if low_open else f">= {low}"
+        _fail(where, f"key {key!r} must be {rng}; got {value!r}")
+    if high is not None and value > high:
+        _fail(where, f"key {key!r} must be <= {high}; got {value!r}")
+    return value
+
+
+def _int(raw: Mapping, key: str, where: str, default: int, *, low: int = 0, high: int = 10_000):
+    value = raw.get(key, default)
+    if not isinstance(value, numbers.Integral) or isinstance(value, bool):
+        _fail(where, f"key {key!r} must be an integer; got {value!r}")
+    if not low <= int(value) <= high:
+        _fail(where, f"key {key!r} must be in [{low}, {high}]; got {value!r}")
+    return int(value)
+
+
+def _vector(raw: Mapping, key: str, where: str, size: int, default=None) -> np.ndarray:
+    if key not in raw:
+        if default is None:
+            _fail(where, f"missing key {key!r} (a list of {size} numbers)")
+        return np.asarray(default, dtype=np.float64)
+    value = raw[key]
+    ok = (isinstance(value, (list, tuple)) and len(value) == size
+          and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value))
+    if not ok or not all(math.isfinite(v) for v in value):
+        _fail(where, f"key {key!r} must be a list of {size} finite numbers; got {value!r}")
+    return np.asarray(value, dtype=np.float64)
+
+
+def _check_keys(raw: Mapping, accepted: tuple[str, ...], where: str):
+    if not isinstance(raw, Mapping):
+        _fail(where, f"must be a table; got {type(raw).__name__}")
+    for key in raw:
+        if key not in accepted:
+            _fail(where, f"unknown key {key!r}; accepted: {', '.join(accepted)}")
+
+
+_SCENE_KEYS = ("kind", "name", "lower", "upper", "start", "goal", "safety_radius", "altitude",
+               "obstacles", "random", "terrain", "warehouse", "capacity")
+_OBSTACLE_KEYS = ("shape", "center", "radius", "height", "base")
+_RANDOM_KEYS = ("shape", "count", "radius", "height", "seed", "clearance")
+_TERRAIN_KEYS = ("a", "b", "c", "d", "e", "f", "g", "scale", "amplitude", "base", "peaks",
+                 "random_peaks")
+_PEAK_KEYS = ("center", "height", "spread")
+_RANDOM_PEAK_KEYS = ("count", "height", "spread", "seed")
+_WAREHOUSE_KEYS = ("rows", "columns_per_row", "spacing", "aisle", "radius", "height", "margin")
+_SHAPES = {"2d": ("circle",), "3d": ("sphere", "cylinder"), "terrain": ("sphere", "cylinder"),
+           "warehouse": ("cylinder", "sphere")}
+
+
+def parse_scene(raw: Mapping, where: str = "scene", dtype: Any = np.float32) -> Scene:
+    """Build a :class:`Scene` from a TOML table (see ``configs/plan_*.toml``).
+
+    Every obstacle is listed explicitly under ``[[obstacles]]`` or generated under ``[random]``
+    (count, radius range, seed) or, for a warehouse, under ``[warehouse]`` (rows of columns).
+    Raises :class:`SceneError` naming the key for anything invalid, including a start or goal
+    outside the box, outside the altitude band, or within ``safety_radius`` of an obstacle or
+    of the ground.
+    """
+    _check_keys(raw, _SCENE_KEYS, where)
+    kind = raw.get("kind", "2d")
+    if kind not in KINDS:
+        _fail(where, f"key 'kind' must be one of {', '.join(KINDS)}; got {kind!r}")
+    name = raw.get("name", kind)
+    if not isinstance(name, str):
+        _fail(where, f"key 'name' must be a string; got {name!r}")
+    ndim = 2 if kind == "2d" else 3
+    lower = _vector(raw, "lower", where, ndim)
+    upper = _vector(raw, "upper", where, ndim)
+    if not np.all(upper > lower):
+        _fail(where, f"keys 'lower' < 'upper' required in every coordinate; got {lower.tolist()}"
+                     f" and {upper.tolist()}")
+    start = _vector(raw, "start", where, ndim)
+    goal = _vector(raw, "goal", where, ndim)
+    safety = _number(raw, "safety_radius", where, 0.5, low=0.0)
+    if ndim == 2:
+        lower, upper = np.append(lower, 0.0), np.append(upper, 0.0)
+        start, goal = np.append(start, 0.0), np.append(goal, 0.0)
+        altitude = np.array([-np.inf, np.inf])
+        if "altitude" in raw:
+            _fail(where, "key 'altitude' applies to 3-D kinds only")
+    else:
+        altitude = _vector(raw, "altitude", where, 2, default=[lower[2], upper[2]])
+        if not lower[2] <= altitude[0] < altitude[1] <= upper[2]:
+            _fail(where, f"key 'altitude' = [H_min, H_max] must satisfy lower z <= H_min < H_max"
+                         f" <= upper z = [{lower[2]}, {upper[2]}]; got {altitude.tolist()}")
+    rng_state = {}
+    spheres: list[list[float]] = []
+    cylinders: list[list[float]] = []
+    floor = lower[2]
+
+    def add(shape, center, radius, height, base, w):
+        if shape not in _SHAPES[kind]:
+            _fail(w, f"key 'shape' must be one of {', '.join(_SHAPES[kind])} in a {kind} scene;"
+                     f" got {shape!r}")
+        if shape == "circle":
+            cylinders.append([center[0], center[1], -FAR, FAR, radius])
+        elif shape == "sphere":
+            spheres.append([center[0], center[1], center[2], radius])
+        else:
+            bottom = floor if base is None else base
+            cylinders.append([center[0], center[1], bottom, bottom + height, radius])
+
+    obstacles = raw.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        _fail(where, "key 'obstacles' must be an array of tables ([[obstacles]])")
+    for i, ob in enumerate(obstacles):
+        w = f"{where}.obstacles[{i}]"
+        _check_keys(ob, _OBSTACLE_KEYS, w)
+        shape = ob.get("shape")
+        if shape is None:
+            _fail(w, "missing key 'shape' (circle, sphere or cylinder)")
+        csize = 3 if shape == "sphere" else 2
+        center = _vector(ob, "center", w, csize)
+        radius = _number(ob, "radius", w, low=0.0, low_open=True)
+        height = _number(ob, "height", w, upper[2] - floor if ndim == 3 else 1.0, low=0.0,
+                         low_open=True)
+        base = _number(ob, "base", w) if "base" in ob else None
+        add(shape, center, radius, height, base, w)
+
+    terrain_raw = raw.get("terrain")
+    if kind == "terrain" and terrain_raw is None:
+        _fail(where, "a terrain scene needs a [terrain] table")
+    if terrain_raw is not None and kind != "terrain":
+        _fail(where, f"key 'terrain' applies to kind 'terrain' only; got kind {kind!r}")
+    terrain = _parse_terrain(terrain_raw or {}, f"{where}.terrain", lower, upper,
+                             enabled=kind == "terrain")
+
+    if "warehouse" in raw:
+        if kind != "warehouse":
+            _fail(where, f"key 'warehouse' applies to kind 'warehouse' only; got kind {kind!r}")
+        for c in _warehouse_columns(raw["warehouse"], f"{where}.warehouse", lower, upper):
+            cylinders.append(c)
+
+    if "random" in raw:
+        w = f"{where}.random"
+        rr = raw["random"]
+        _check_keys(rr, _RANDOM_KEYS, w)
+        shape = rr.get("shape", _SHAPES[kind][0])
+        count = _int(rr, "count", w, 10, low=0, high=4096)
+        rad = _vector(rr, "radius", w, 2)
+        if not 0 < rad[0] <= rad[1]:
+            _fail(w, f"key 'radius' = [low, high] needs 0 < low <= high; got {rad.tolist()}")
+        height = _vector(rr, "height", w, 2, default=[upper[2] - floor] * 2) if ndim == 3 else None
+        seed = _int(rr, "seed", w, 0, high=2**31 - 1)
+        gap = _number(rr, "clearance", w, 2.0 * safety, low=0.0)
+        rng = np.random.default_rng(seed)
+        rng_state["placed"] = 0
+        for _ in range(200 * max(count, 1)):
+            if rng_state["placed"] == count:
+                break
+            r = rng.uniform(rad[0], rad[1])
+            csize = 3 if shape == "sphere" else 2
+            lo = lower[:csize] + (0 if csize == 2 else 0)
+            hi = upper[:csize]
+            c = rng.uniform(lo, hi)
+            if shape == "sphere":  # spheres sit inside the altitude band ("above the ground")
+                c[2] = rng.uniform(altitude[0], altitude[1])
+            hgt = rng.uniform(height[0], height[1]) if height is not None else 1.0
+            probe = [start, goal]
+            ok = True
+            for p in probe:
+                d = (np.linalg.norm(p[:csize] - c[:csize]) if shape != "cylinder"
+                     else np.linalg.norm(p[:2] - c[:2]))
+                if shape == "cylinder" and p[2] > floor + hgt + r + safety + gap:
+                    continue
+                if d < r + safety + gap:
+                    ok = False
+            if ok:
+                add(shape, c, r, hgt, None, w)
+                rng_state["placed"] += 1
+        if rng_state["placed"] < count:
+            _fail(w, f"could place only {rng_state['placed']} of {count} obstacles clear of the "
+                     "start and goal; lower 'count' or 'radius'")
+
+    capacity = raw.get("capacity", {})
+    _check_keys(capacity, ("spheres", "cylinders", "peaks"), f"{where}.capacity")
+    ks = _int(capacity, "spheres", f"{where}.capacity", len(spheres), low=len(spheres))
+    kc = _int(capacity, "cylinders", f"{where}.capacity", len(cylinders), low=len(cylinders))
+    sph = np.zeros((ks, 4))
+    sph[:, 3] = 1.0
+    sph[: len(spheres)] = np.asarray(spheres).reshape(-1, 4)
+    cyl = np.zeros((kc, 5))
+    cyl[:, 4] = 1.0
+    cyl[: len(cylinders)] = np.asarray(cylinders).reshape(-1, 5)
+    smask = np.arange(ks) < len(spheres)
+    cmask = np.arange(kc) < len(cylinders)
+
+    scene_np = Scene(lower=lower, upper=upper, start=start, goal=goal,
+                     safety_radius=np.float64(safety), altitude=altitude, spheres=sph,
+                     sphere_mask=smask, cylinders=cyl, cylinder_mask=cmask, terrain=terrain,
+                     kind=kind, ndim=ndim, has_terrain=kind == "terrain", name=name)
+    for label, point in (("start", start), ("goal", goal)):
+        _check_endpoint(scene_np, point, label, where)
+    return cast_scene(scene_np, dtype)
+
+
+def cast_scene(scene: Scene, dtype: Any) -> Scene:
+    """The scene with floating leaves as jax arrays of ``dtype`` (masks stay bool)."""
+
+    def cast(leaf):
+        arr = np.asarray(leaf)
+        if arr.dtype == np.bool_:
+            return jnp.asarray(arr)
+        return jnp.asarray(arr, dtype=dtype)
+
+    return jax.tree_util.tree_map(cast, scene)
+
+
+def _parse_terrain(raw: Mapping, where: str, lower, upper, enabled: bool) -> Terrain:
+    _check_keys(raw, _TERRAIN_KEYS, where)
+    coef = [_number(raw, k, where, default) for k, default in
+            zip("abcdefg", (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0))]
+    scale = _number(raw, "scale", where, 1.0, low=0.0, low_open=True)
+    amplitude = _number(raw, "amplitude", where, 1.0 if enabled else 0.0)
+    base = _number(raw, "base", where, 0.0)
+    peaks = []
+    plist = raw.get("peaks", [])
+    if not isinstance(plist, list):
+        _fail(where, "key 'peaks' must be an array of tables ([[terrain.peaks]])")
+    for i, pk in enumerate(plist):
+        w = f"{where}.peaks[{i}]"
+        _check_keys(pk, _PEAK_KEYS, w)
+        c = _vector(pk, "center", w, 2)
+        h = _number(pk, "height", w)
+        s = _vector(pk, "spread", w, 2)
+        if not np.all(s > 0):
+            _fail(w, f"key 'spread' must be positive; got {s.tolist()}")
+        peaks.append([c[0], c[1], h, s[0], s[1]])
+    if "random_peaks" in raw:
+        w = f"{where}.random_peaks"
+        rp = raw["random_peaks"]
+        _check_keys(rp, _RANDOM_PEAK_KEYS, w)
+        count = _int(rp, "count", w, 5, high=1024)
+        hr = _vector(rp, "height", w, 2)
+        sr = _vector(rp, "spread", w, 2)
+        if not (0 < sr[0] <= sr[1]):
+            _fail(w, f"key 'spread' = [low, high] needs 0 < low <= high; got {sr.tolist()}")
+        rng = np.random.default_rng(_int(rp, "seed", w, 0, high=2**31 - 1))
+        for _ in range(count):
+            c = rng.uniform(lower[:2], upper[:2])
+            peaks.append([c[0], c[1], rng.uniform(hr[0], hr[1]), rng.uniform(sr[0], sr[1]),
+                          rng.uniform(sr[0], sr[1])])
+    arr = np.asarray(peaks, dtype=np.float64).reshape(-1, 5)
+    mask = np.ones(len(arr), dtype=bool)
+    if len(arr) == 0:  # one inert slot keeps the shapes non-empty
+        arr = np.array([[0.0, 0.0, 0.0, 1.0, 1.0]])
+        mask = np.zeros(1, dtype=bool)
+    lip = terrain_lipschitz(coef, scale, amplitude, arr[mask])
+    return Terrain(coef=np.asarray(coef), scale=np.float64(scale),
+                   amplitude=np.float64(amplitude), base=np.float64(base), peaks=arr,
+                   peak_mask=mask, lipschitz=np.float64(lip))
+
+
+def _warehouse_columns(raw: Mapping, where: str, lower, upper) -> list[list[float]]:
+    """Rows of shelf columns along x, separated by aisles along y, centred in the floor."""
+    _check_keys(raw, _WAREHOUSE_KEYS, where)
+    rows = _int(raw, "rows", where, 4, low=1, high=256)
+    per_row = _int(raw, "columns_per_row", where, 10, low=1, high=256)
+    spacing = _number(raw, "spacing", where, 2.0, low=0.0, low_open=True)
+    aisle = _number(raw, "aisle", where, 4.0, low=0.0, low_open=True)
+    radius = _number(raw, "radius", where, 0.4, low=0.0, low_open=True)
+    height = _number(raw, "height", where, upper[2] - lower[2], low=0.0, low_open=True)
+    width = (per_row - 1) * spacing
+    depth = (rows - 1) * aisle
+    cx = 0.5 * (lower[0] + upper[0])
+    cy = 0.5 * (lower[1] + upper[1])
+    x0, y0 = cx - width / 2, cy - depth / 2
+    if x0 - radius < lower[0] or y0 - radius < lower[1]:
+        _fail(where, f"{rows} rows x {per_row} columns (spacing {spacing}, aisle {aisle}) do "
+                     f"not fit in the floor {lower[:2].tolist()}..{upper[:2].tolist()}")
+    return [[x0 + j * spacing, y0 + i * aisle, lower[2], lower[2] + height, radius]
+            for i in range(rows) for j in range(per_row)]
+
+
+def _check_endpoint(scene: Scene, p: np.ndarray, label: str, where: str):
+    lo, hi = np.asarray(scene.lower), np.asarray(scene.upper)
+    if not np.all((lo <= p) & (p <= hi)):
+        _fail(where, f"key {label!r} = {p[:scene.ndim].tolist()} lies outside the bounds "
+                     f"{lo[:scene.ndim].tolist()}..{hi[:scene.ndim].tolist()}")
+    if scene.ndim == 3:
+        h0, h1 = np.asarray(scene.altitude)
+        if not h0 <= p[2] <= h1:
+            _fail(where, f"key {label!r} has altitude {p[2]} outside 'altitude' [{h0}, {h1}]")
+    clearance, what = host_clearance(scene, p)
+    if clearance < float(scene.safety_radius):
+        _fail(where, f"key {label!r} = {p[:scene.ndim].tolist()} is inside {what} or within "
+                     f"safety_radius = {float(scene.safety_radius)} of it (clearance "
+                     f"{clearance:.4g})")
+
+
+def host_clearance(scene: Scene, p: np.ndarray) -> tuple[float, str]:
+    """Clearance of one point (NumPy float64) and what it is nearest to (for messages)."""
+    p = np.asarray(p, dtype=np.float64)
+    best, what = np.inf, "nothing"
+    sph = np.asarray(scene.spheres, dtype=np.float64)[np.asarray(scene.sphere_mask)]
+    for i, (x, y, z, r) in enumerate(sph):
+        d = np.linalg.norm(p - [x, y, z]) - r
+        if d < best:
+            best, what = d, f"sphere {i}"
+    cyl = np.asarray(scene.cylinders, dtype=np.float64)[np.asarray(scene.cylinder_mask)]
+    for i, (x, y, zb, zt, r) in enumerate(cyl):
+        q = np.hypot(p[0] - x, p[1] - y) - r
+        w = max(zb - p[2], p[2] - zt)
+        d = np.hypot(q, w) if (q > 0 and w > 0) else max(q, w)
+        if d < best:
+            best, what = d, ("circle" if scene.ndim == 2 else "cylinder") + f" {i}"
+    if scene.has_terrain:
+        t = scene.terrain
+        tn = Terrain(*(np.asarray(getattr(t, f.name), dtype=np.float64)
+                       if f.name != "peak_mask" else np.asarray(t.peak_mask)
+                       for f in dataclasses.fields(Terrain)))
+        d = p[2] - float(ground_height(tn, p[0], p[1], xp=np))
+        if d < best:
+            best, what = d, "the terrain"
+    return float(best), what
+
+
+def scene_to_dict(scene: Scene) -> dict:
+    """The resolved scene as plain JSON-able data (for ``plan.json``)."""
+    nd = scene.ndim
+    out = {"kind": scene.kind, "name": scene.name, "ndim": nd,
+           "lower": np.asarray(scene.lower, dtype=float)[:nd].tolist(),
+           "upper": np.asarray(scene.upper, dtype=float)[:nd].tolist(),
+           "start": np.asarray(scene.start, dtype=float)[:nd].tolist(),
+           "goal": np.asarray(scene.goal, dtype=float)[:nd].tolist(),
+           "safety_radius": float(scene.safety_radius)}
+    if nd == 3:
+        out["altitude"] = np.asarray(scene.altitude, dtype=float).tolist()
+    obstacles = []
+    for x, y, z, r in np.asarray(scene.spheres, dtype=float)[np.asarray(scene.sphere_mask)]:
+        obstacles.append({"shape": "sphere", "center": [x, y, z], "radius": r})
+    for x, y, zb, zt, r in np.asarray(scene.cylinders, dtype=float)[np.asarray(scene.cylinder_mask)]:
+        if nd == 2:
+            obstacles.append({"shape": "circle", "center": [x, y], "radius": r})
+        else:
+            obstacles.append({"shape": "cylinder", "center": [x, y], "radius": r, "base": zb,
+                              "height": zt - zb})
+    out["obstacles"] = obstacles
+    if scene.has_terrain:
+        t = scene.terrain
+        out["terrain"] = {
+            **dict(zip("abcdefg", np.asarray(t.coef, dtype=float).tolist())),
+            "scale": float(t.scale), "amplitude": float(t.amplitude), "base": float(t.base),
+            "lipschitz": float(t.lipschitz),
+            "peaks": [{"center": [p[0], p[1]], "height": p[2], "spread": [p[3], p[4]]}
+                      for p in np.asarray(t.peaks, dtype=float)[np.asarray(t.peak_mask)].tolist()]}
+    return out
