@@ -1,4 +1,5 @@
-"""Command line: ``jiwoa reproduce --out DIR [--quick]``, ``jiwoa bench --config FILE --out DIR``.
+"""Command line: ``jiwoa reproduce --out DIR [--quick]``, ``jiwoa bench --config FILE --out DIR``,
+``jiwoa plan --config FILE --out DIR``.
 
 Each command writes only into ``--out DIR`` (created if needed). float64 is switched on before
 any array exists when the run asks for it.
@@ -62,6 +63,14 @@ def build_parser() -> argparse.ArgumentParser:
                        help="rerun every group instead of resuming from DIR/cells")
     bench.add_argument("--trials", type=_positive, help="override num_trials")
     bench.add_argument("--steps", type=_positive, help="override num_steps")
+
+    plan = sub.add_parser("plan", help="run a UAV path-planning study (configs/plan_*.toml)")
+    plan.add_argument("--config", required=True, help="plan file (TOML)")
+    plan.add_argument("--out", required=True, help="output folder")
+    plan.add_argument("--force", action="store_true",
+                      help="rerun every algorithm instead of resuming from DIR/cells")
+    plan.add_argument("--trials", type=_positive, help="override num_trials")
+    plan.add_argument("--steps", type=_positive, help="override num_steps")
     return parser
 
 
@@ -104,6 +113,32 @@ def _bench(args) -> int:
     started = time.perf_counter()
     path = run_experiment(config, args.out, force=args.force, progress=progress)
     bar.close()
+    print(f"wrote {path} ({time.perf_counter() - started:.1f} s)")
+    return 0
+
+
+def _plan(args) -> int:
+    import dataclasses
+
+    from jiwoa.experiments.plan import PlanConfigError, load_plan, run_plan
+
+    try:
+        study = load_plan(args.config)
+    except PlanConfigError as err:
+        print(f"jiwoa plan: error: {err}", file=sys.stderr)
+        return 2
+    overrides = {}
+    if args.trials:
+        overrides["num_trials"] = args.trials
+    if args.steps:
+        overrides["num_steps"] = args.steps
+    study = dataclasses.replace(study, **overrides)
+    if study.dtype == "float64":
+        import jax
+        jax.config.update("jax_enable_x64", True)
+    started = time.perf_counter()
+    path = run_plan(study, args.out, force=args.force,
+                    progress=lambda label: print(f"{study.name}: {label}", file=sys.stderr))
     print(f"wrote {path} ({time.perf_counter() - started:.1f} s)")
     return 0
 
@@ -153,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         return _reproduce(args)
     if args.command == "bench":
         return _bench(args)
+    if args.command == "plan":
+        return _plan(args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
     return 2
 

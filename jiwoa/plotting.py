@@ -12,7 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["convergence_figure", "sweep_figure", "box_figure"]
+__all__ = ["convergence_figure", "sweep_figure", "box_figure", "paths_figure", "paths3d_figure",
+           "cost_curves_figure"]
 
 
 def _grid(n: int):
@@ -106,3 +107,147 @@ def box_figure(path: str | Path, panels: Mapping[str, Mapping[str, Sequence[floa
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+# ----------------------------------------------------------------------------------------------
+# Path planning (jiwoa plan)
+
+
+def _save_atomic(fig, path: str | Path) -> Path:
+    """Save to a temporary file beside ``path``, then rename: never a half-written figure."""
+    import os
+    import tempfile
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def _draw_scene_top(ax, scene):
+    from jiwoa.uav.scene import ground_height
+
+    nd = scene.ndim
+    lo = np.asarray(scene.lower, dtype=np.float64)
+    hi = np.asarray(scene.upper, dtype=np.float64)
+    safety = float(scene.safety_radius)
+    if scene.has_terrain:
+        xs = np.linspace(lo[0], hi[0], 120)
+        ys = np.linspace(lo[1], hi[1], 120)
+        X, Y = np.meshgrid(xs, ys)
+        import jax.numpy as jnp
+        Z = np.asarray(ground_height(scene.terrain, jnp.asarray(X, scene.lower.dtype),
+                                     jnp.asarray(Y, scene.lower.dtype)))
+        cs = ax.contourf(X, Y, Z, levels=14, cmap="terrain", alpha=0.6)
+        plt.colorbar(cs, ax=ax, label="ground height")
+    for x, y, zb, zt, r in np.asarray(scene.cylinders, dtype=np.float64)[
+            np.asarray(scene.cylinder_mask)]:
+        ax.add_patch(plt.Circle((x, y), r, color="0.45", alpha=0.8, lw=0))
+        ax.add_patch(plt.Circle((x, y), r + safety, fill=False, ls=":", color="0.3", lw=0.6))
+    for x, y, z, r in np.asarray(scene.spheres, dtype=np.float64)[np.asarray(scene.sphere_mask)]:
+        ax.add_patch(plt.Circle((x, y), r, color="tab:brown", alpha=0.45, lw=0))
+    s, g = np.asarray(scene.start, dtype=np.float64), np.asarray(scene.goal, dtype=np.float64)
+    ax.plot(*s[:2], "o", color="green", ms=7, label="start", zorder=5)
+    ax.plot(*g[:2], "*", color="red", ms=11, label="goal", zorder=5)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    del nd
+
+
+def paths_figure(path: str | Path, scene, paths: Mapping[str, np.ndarray | None],
+                 optimum: np.ndarray | None = None, title: str = "") -> Path:
+    """Top view of the scene with each algorithm's best feasible path (``[M, ndim]``, or None
+    when it had none) and, in 2-D, the exact shortest path."""
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    _draw_scene_top(ax, scene)
+    for label, pts in paths.items():
+        if pts is None:
+            ax.plot([], [], lw=1.6, label=f"{label} (no feasible path)")
+            continue
+        pts = np.asarray(pts, dtype=np.float64)
+        ax.plot(pts[:, 0], pts[:, 1], lw=1.6, label=label)
+    if optimum is not None and len(optimum):
+        ax.plot(optimum[:, 0], optimum[:, 1], "k--", lw=1.0, label="shortest (exact)")
+    ax.legend(fontsize=7, loc="best")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save_atomic(fig, path)
+
+
+def paths3d_figure(path: str | Path, scene, paths: Mapping[str, np.ndarray | None],
+                   title: str = "") -> Path:
+    """3-D view: spheres, cylinders, terrain surface and each algorithm's best feasible path."""
+    from jiwoa.uav.scene import ground_height
+
+    fig = plt.figure(figsize=(8.5, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    lo = np.asarray(scene.lower, dtype=np.float64)
+    hi = np.asarray(scene.upper, dtype=np.float64)
+    if scene.has_terrain:
+        import jax.numpy as jnp
+        xs = np.linspace(lo[0], hi[0], 60)
+        ys = np.linspace(lo[1], hi[1], 60)
+        X, Y = np.meshgrid(xs, ys)
+        Z = np.asarray(ground_height(scene.terrain, jnp.asarray(X, scene.lower.dtype),
+                                     jnp.asarray(Y, scene.lower.dtype)))
+        ax.plot_surface(X, Y, Z, cmap="terrain", alpha=0.5, lw=0)
+    u, v = np.mgrid[0:2 * np.pi:16j, 0:np.pi:9j]
+    for x, y, z, r in np.asarray(scene.spheres, dtype=np.float64)[np.asarray(scene.sphere_mask)]:
+        ax.plot_surface(x + r * np.cos(u) * np.sin(v), y + r * np.sin(u) * np.sin(v),
+                        z + r * np.cos(v), color="tab:brown", alpha=0.35, lw=0)
+    th = np.linspace(0, 2 * np.pi, 16)
+    for x, y, zb, zt, r in np.asarray(scene.cylinders, dtype=np.float64)[
+            np.asarray(scene.cylinder_mask)]:
+        zb, zt = max(zb, lo[2]), min(zt, hi[2])
+        T, Zc = np.meshgrid(th, [zb, zt])
+        ax.plot_surface(x + r * np.cos(T), y + r * np.sin(T), Zc, color="0.5", alpha=0.35, lw=0)
+    for label, pts in paths.items():
+        if pts is None:
+            continue
+        pts = np.asarray(pts, dtype=np.float64)
+        ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], lw=1.8, label=label)
+    s, g = np.asarray(scene.start, dtype=np.float64), np.asarray(scene.goal, dtype=np.float64)
+    ax.scatter(*s, color="green", s=30)
+    ax.scatter(*g, color="red", s=50, marker="*")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save_atomic(fig, path)
+
+
+def cost_curves_figure(path: str | Path, curves: Mapping[str, np.ndarray], title: str = "") -> Path:
+    """Median best-so-far path cost per step (interquartile band), log scale."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, c in curves.items():
+        c = np.asarray(c, dtype=np.float64)
+        q25, med, q75 = np.quantile(c, [0.25, 0.5, 0.75], axis=0)
+        steps = np.arange(c.shape[1])
+        (line,) = ax.plot(steps, med, lw=1.4, label=label)
+        ax.fill_between(steps, q25, q75, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("best path cost (penalties included)")
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save_atomic(fig, path)

@@ -59,7 +59,9 @@ __all__ = ["PathConfig", "CostParams", "PathTerms", "PathData", "PathCost", "eva
 
 AHP_WEIGHTS = (0.3531, 0.4519, 0.1950)  # section 5.5
 ALTITUDE_FLOOR = 1e-2  # floor of F3's denominator 1 - cos(.)
-FRAMES = ("line", "absolute")
+FRAMES = ("perpendicular", "line", "absolute")
+SPLINES = ("control", "interpolate")
+OFFSET = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,9 +70,12 @@ class PathConfig:
 
     num_waypoints: int = 8
     num_samples: int = 128
-    frame: str = "line"
+    frame: str = "perpendicular"
+    spline: str = "interpolate"
 
     def __post_init__(self):
+        if self.spline not in SPLINES:
+            raise ValueError(f"spline must be one of {', '.join(SPLINES)}; got {self.spline!r}")
         n, m = self.num_waypoints, self.num_samples
         if self.frame not in FRAMES:
             raise ValueError(f"frame must be one of {', '.join(FRAMES)}; got {self.frame!r}")
@@ -152,44 +157,98 @@ def _safe_atan2(y, x):
     return jnp.where(zero, 0.0, jnp.arctan2(jnp.where(zero, 0.0, y), jnp.where(zero, 1.0, x)))
 
 
+def waypoint_dims(scene: Scene, config: PathConfig) -> int:
+    """Decision numbers per waypoint: ``ndim``, or for ``frame="perpendicular"`` ndim - 1."""
+    return scene.ndim - 1 if config.frame == "perpendicular" else scene.ndim
+
+
+def _frame(start, goal, ndim: int, config: PathConfig, xp):
+    """``(base [n, 3], axes [k, 3])`` with waypoint_i = base_i + x_i @ axes (axes orthonormal).
+
+    ``absolute``: base 0, axes the first ndim unit vectors. ``line``: base = evenly spaced
+    points of the straight start-goal segment, same axes. ``perpendicular``: same base, axes =
+    the horizontal normal of the start-goal direction (and, in 3-D, the vertical).
+    """
+    n = config.num_waypoints
+    dt = start.dtype
+    eye = xp.eye(3, dtype=dt)[:ndim]
+    if config.frame == "absolute":
+        return xp.zeros((n, 3), dt), eye
+    frac = xp.arange(1, n + 1, dtype=dt)[:, None] / (n + 1)
+    base = start[None] + frac * (goal - start)[None]
+    if config.frame == "line":
+        return base, eye
+    d = goal[:2] - start[:2]
+    norm2 = xp.sum(d * d)
+    safe = xp.where(norm2 > 0, norm2, 1.0)
+    length = xp.sqrt(safe)
+    hx = xp.where(norm2 > 0, d[0] / length, 1.0)
+    hy = xp.where(norm2 > 0, d[1] / length, 0.0)
+    zero = xp.zeros((), dt)
+    normal = xp.stack([-hy, hx, zero])
+    axes = normal[None] if ndim == 2 else xp.stack([normal, xp.asarray([0.0, 0.0, 1.0], dt)])
+    return base, axes
+
+
 def decode(x: jax.Array, scene: Scene, config: PathConfig) -> jax.Array:
     """Decision vector -> nodes ``[num_waypoints + 2, 3]``: start, waypoints, goal.
 
-    ``frame="line"``: waypoint i = start + i/(n+1) (goal - start) + offset_i (the vector holds
-    the offsets, so its origin is the straight line); ``"absolute"``: the coordinates.
+    ``frame="perpendicular"`` (default): waypoint i sits on the normal plane of the straight
+    start-goal line at i / (n + 1) of the way; the vector holds its horizontal offset along
+    the normal (and, in 3-D, its vertical offset), so the origin is the straight line and the
+    waypoints stay ordered. ``"line"``: free offsets (every axis) from the same points;
+    ``"absolute"``: world coordinates.
     """
     n = config.num_waypoints
-    way = x.reshape(n, scene.ndim)
-    if scene.ndim == 2:
-        way = jnp.concatenate([way, jnp.zeros((n, 1), x.dtype)], axis=1)
+    k = waypoint_dims(scene, config)
     start = scene.start.astype(x.dtype)
     goal = scene.goal.astype(x.dtype)
-    if config.frame == "line":
-        frac = jnp.arange(1, n + 1, dtype=x.dtype)[:, None] / (n + 1)
-        way = way + start[None] + frac * (goal - start)[None]
+    base, axes = _frame(start, goal, scene.ndim, config, jnp)
+    way = base + x.reshape(n, k) @ axes
     return jnp.concatenate([start[None], way, goal[None]], axis=0)
 
 
-def encode(nodes_or_waypoints, scene: Scene, config: PathConfig) -> np.ndarray:
-    """Waypoints ``[n, ndim]`` (world coordinates) -> the decision vector (NumPy)."""
-    way = np.asarray(nodes_or_waypoints, dtype=np.float64)[:, : scene.ndim]
-    if config.frame == "line":
-        n = config.num_waypoints
-        start = np.asarray(scene.start, dtype=np.float64)[: scene.ndim]
-        goal = np.asarray(scene.goal, dtype=np.float64)[: scene.ndim]
-        frac = np.arange(1, n + 1)[:, None] / (n + 1)
-        way = way - start - frac * (goal - start)
-    return way.reshape(-1)
+def encode(waypoints, scene: Scene, config: PathConfig, xp=np):
+    """Waypoints ``[n, ndim or 3]`` (world coordinates) -> the decision vector.
+
+    For ``perpendicular`` frames the waypoints are projected on their normal planes' axes
+    (their along-line position is fixed by the frame).
+    """
+    dt = np.float64 if xp is np else scene.start.dtype
+    way = xp.asarray(waypoints, dtype=dt)
+    if way.shape[1] == 2:
+        way = xp.concatenate([way, xp.zeros((way.shape[0], 1), dt)], axis=1)
+    start = xp.asarray(scene.start, dtype=dt)
+    goal = xp.asarray(scene.goal, dtype=dt)
+    base, axes = _frame(start, goal, scene.ndim, config, xp)
+    return ((way - base) @ axes.T).reshape(-1)
 
 
 def spline_matrix(config: PathConfig, dtype) -> jax.Array:
-    return jnp.asarray(spline.interpolation_matrix(config.num_waypoints + 2, config.num_samples),
-                       dtype=dtype)
+    """``[num_samples, num_waypoints + 2]``: samples = S @ nodes (see ``PathConfig.spline``)."""
+    n, m = config.num_waypoints + 2, config.num_samples
+    if config.spline == "interpolate":
+        return jnp.asarray(spline.interpolation_matrix(n, m), dtype=dtype)
+    return jnp.asarray(spline.control_matrix(n, m), dtype=dtype)
 
 
 def sample(nodes: jax.Array, config: PathConfig) -> jax.Array:
     """Dense spline samples ``[num_samples, 3]`` through the nodes (section 5.2)."""
     return spline_matrix(config, nodes.dtype) @ nodes
+
+
+def turn_polygon(nodes: jax.Array, config: PathConfig) -> jax.Array:
+    """The curve at the node parameters ``u_i = i / (n + 1)``: where turning angles are taken.
+
+    For ``spline="interpolate"`` these are the nodes; for ``"control"`` the curve's points
+    nearest to each control point's influence, so the angle is the curve's, not the control
+    polygon's (which over-states it).
+    """
+    if config.spline == "interpolate":
+        return nodes
+    n = config.num_waypoints + 2
+    T = spline.basis(spline.node_parameters(n), spline.clamped_knots(n))
+    return jnp.asarray(T, nodes.dtype) @ nodes
 
 
 def _rows(nodes: jax.Array, config: PathConfig) -> list[jax.Array]:
@@ -310,9 +369,11 @@ def evaluate(x: jax.Array, scene: Scene, params: CostParams, config: PathConfig)
 
     bounds = sum(outside(lower[k], upper[k], pts[k], 0.0) for k in range(nd))
     bounds_m = sum(outside(lower[k], upper[k], pts[k], m) for k in range(nd))
-    # turning angle at every waypoint (5.4), horizontal projection of the node polygon
-    u = nodes[1:-1, :2] - nodes[:-2, :2]
-    v = nodes[2:, :2] - nodes[1:-1, :2]
+    # turning angle at every waypoint (5.4): horizontal projection of the polygon of curve
+    # points at the node parameters (the nodes themselves for an interpolating spline)
+    poly = turn_polygon(nodes, config)
+    u = poly[1:-1, :2] - poly[:-2, :2]
+    v = poly[2:, :2] - poly[1:-1, :2]
     cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
     beta = _safe_atan2(jnp.abs(cross), jnp.sum(u * v, axis=-1))
     turn = jnp.sum(jnp.maximum(beta - p.max_turn, 0.0))
@@ -362,17 +423,24 @@ def decision_bounds(scene: Scene, config: PathConfig) -> tuple[np.ndarray, np.nd
     """Box of the decision vector.
 
     ``"absolute"``: the scene box per waypoint (z: the altitude band). ``"line"``: offsets of
-    plus or minus half the box's extent on each axis (z: half the altitude band), so a
-    waypoint in the middle of the line reaches the whole box; a waypoint that leaves the
-    box is penalised (``bounds``).
+    plus or minus half the box's extent on each axis (z: half the altitude band).
+    ``"perpendicular"``: a horizontal offset of plus or minus half the box's horizontal
+    diagonal (and a vertical one of half the altitude band), so a waypoint in the middle of
+    the line reaches every corner. A waypoint that leaves the box is penalised (``bounds``).
     """
     lo = np.asarray(scene.lower, dtype=np.float64)[: scene.ndim].copy()
     hi = np.asarray(scene.upper, dtype=np.float64)[: scene.ndim].copy()
     if scene.ndim == 3:
         lo[2], hi[2] = np.asarray(scene.altitude, dtype=np.float64)
     if config.frame == "line":
-        half = 0.5 * (hi - lo)
+        half = OFFSET * (hi - lo)
         lo, hi = -half, half
+    elif config.frame == "perpendicular":
+        half = [OFFSET * float(np.linalg.norm(hi[:2] - lo[:2]))]
+        if scene.ndim == 3:
+            half.append(OFFSET * float(hi[2] - lo[2]))
+        hi = np.asarray(half)
+        lo = -hi
     return np.tile(lo, config.num_waypoints), np.tile(hi, config.num_waypoints)
 
 

@@ -20,7 +20,7 @@ import functools
 
 import numpy as np
 
-__all__ = ["clamped_knots", "basis", "interpolation_matrix", "node_parameters"]
+__all__ = ["clamped_knots", "basis", "interpolation_matrix", "control_matrix", "node_parameters"]
 
 DEGREE = 3
 
@@ -91,3 +91,24 @@ def interpolation_matrix(num_points: int, num_samples: int) -> np.ndarray:
     if not isinstance(num_samples, (int, np.integer)) or num_samples < 2:
         raise ValueError(f"num_samples must be an integer >= 2; got {num_samples!r}")
     return _interpolation_matrix(int(num_points), int(num_samples))
+
+
+@functools.lru_cache(maxsize=64)
+def _control_matrix(num_points: int, num_samples: int) -> np.ndarray:
+    matrix = basis(np.linspace(0.0, 1.0, num_samples), clamped_knots(num_points))
+    matrix.setflags(write=False)
+    return matrix
+
+
+def control_matrix(num_points: int, num_samples: int) -> np.ndarray:
+    """``N`` with ``N @ points`` = the clamped cubic B-spline ``P(u) = sum_i d_i N_{i,3}(u)``
+    whose CONTROL points ``d_i`` are ``points`` (section 5.2's formula read literally), at
+    ``num_samples`` uniform parameters. The curve starts at the first point and ends at the
+    last, stays in the convex hull of every four consecutive points and moves only locally
+    when one point moves; it does not pass through the inner points.
+    """
+    if not isinstance(num_points, (int, np.integer)) or num_points < DEGREE + 1:
+        raise ValueError(f"num_points must be an integer >= {DEGREE + 1}; got {num_points!r}")
+    if not isinstance(num_samples, (int, np.integer)) or num_samples < 2:
+        raise ValueError(f"num_samples must be an integer >= 2; got {num_samples!r}")
+    return _control_matrix(int(num_points), int(num_samples))

@@ -1,0 +1,352 @@
+"""Batched path planners (section 6): every registered algorithm on the path problem, grid A*,
+and many pick tasks in one call.
+
+* :func:`plan` runs ``num_trials`` independent plans of one algorithm as ONE compiled,
+  vmapped call (``jiwoa.run_trials`` machinery), then scores every trial's best path with
+  :func:`jiwoa.uav.path.evaluate`. Trial ``i`` uses ``fold_in(key(seed), i)`` and starts from the
+  same uniform population as trial ``i`` of every other algorithm (IWOA: its Tent population).
+* :func:`plan_astar` is ordinary grid / voxel A* (:mod:`jiwoa.uav.grid`) on the scene's
+  occupancy grid: a cell is blocked when its centre's clearance is below the safety radius
+  plus half a cell diagonal (times ``1 + L_g`` for terrain), so the polyline through free cell
+  centres keeps the safety radius (the cells holding the start and the goal are always
+  free: those points are valid, but may lie inside the inflation margin). Its path is resampled to the same number of waypoints
+  (evenly by arc length), turned into the same B-spline and scored with the same cost.
+  A* is deterministic: one plan, whatever the number of trials.
+* :func:`plan_tasks` plans N (start, goal) pairs in one scene x ``num_trials`` trials as one
+  call (vmap over tasks of vmap over trials): the warehouse's many pick tasks.
+
+Timing: compilation is measured apart (``lower().compile()``); ``run_s`` is the wall time of
+the compiled batch, ``seconds_per_plan`` = ``run_s / num_trials``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jiwoa import algorithms, core
+from jiwoa.uav import grid
+from jiwoa.uav.path import (CostParams, PathConfig, PathData, PathTerms, check_cost_params,
+                            decode, encode, evaluate, path_problem, sample)
+from jiwoa.uav.scene import Scene
+
+__all__ = ["PlanResult", "plan", "plan_astar", "plan_tasks", "TasksResult", "occupancy",
+           "astar_grid_shape"]
+
+
+class PlanResult(NamedTuple):
+    """Host-side (NumPy) results of one algorithm's plans.
+
+    Attributes:
+      algorithm: its name.
+      waypoints: ``[trials, num_waypoints, ndim]`` in world coordinates.
+      samples: ``[trials, num_samples, ndim]`` the dense spline.
+      terms: :class:`PathTerms` with ``[trials]`` arrays.
+      curves: ``[trials, num_steps + 1]`` best-so-far cost (A*: ``[1, 1]``).
+      found: ``[trials]`` whether the planner produced a path at all (A*: a grid path exists).
+      compile_s, run_s: seconds; ``seconds_per_plan = run_s / trials``.
+    """
+
+    algorithm: str
+    waypoints: np.ndarray
+    samples: np.ndarray
+    terms: PathTerms
+    curves: np.ndarray
+    found: np.ndarray
+    compile_s: float
+    run_s: float
+
+    @property
+    def num_trials(self) -> int:
+        return int(self.waypoints.shape[0])
+
+    @property
+    def seconds_per_plan(self) -> float:
+        return self.run_s / max(self.num_trials, 1)
+
+    @property
+    def success(self) -> np.ndarray:
+        """Collision-free and within every constraint (and found)."""
+        return np.asarray(self.terms.feasible, dtype=bool) & self.found
+
+
+def _score(positions, scene, cost, config):
+    def one(x):
+        return evaluate(x, scene, cost, config), sample(decode(x, scene, config), config)
+    return jax.vmap(one)(positions)
+
+
+def _plan_program(optimizer, keys, problem, params, config):
+    state, trace = core._run_batch(optimizer, keys, problem, params)
+    terms, pts = _score(state.best_position, problem.data.scene, problem.data.params, config)
+    return state.best_position, trace.curve, terms, pts
+
+
+_plan_program_jit = jax.jit(_plan_program, static_argnums=(0, 4))
+
+
+def _to_host(terms: PathTerms) -> PathTerms:
+    return PathTerms(*(np.asarray(v) for v in terms))
+
+
+def _options(name: str, options: dict) -> dict:
+    spec = algorithms.get(name)
+    out = dict(options)
+    if "diagnostics" in spec.config_fields and "diagnostics" not in out:
+        out["diagnostics"] = False  # the planner needs best-so-far only
+    return out
+
+
+def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
+         cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
+         num_trials: int = 50, seed: int = 0, dtype: Any = None, **options) -> PlanResult:
+    """``num_trials`` plans of ``algorithm`` (a name from ``jiwoa.algorithms.names()``; "astar"
+    here means grid A*, see :func:`plan_astar`) as one compiled call."""
+    if algorithm in ("astar", "grid_astar"):
+        return plan_astar(scene, config=config, cost=cost, dtype=dtype, **options)
+    spec = algorithms.get(algorithm)
+    optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
+    problem = path_problem(scene, config, cost)
+    keys = core.trial_keys(seed, _trials(num_trials))
+    problem, params = core.prepare(optimizer, problem, params, dtype)
+    t0 = time.perf_counter()
+    compiled = _plan_program_jit.lower(optimizer, keys, problem, params, config).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    best, curves, terms, pts = jax.block_until_ready(compiled(keys, problem, params))
+    run_s = time.perf_counter() - t0
+    return _result(algorithm, scene, config, best, curves, terms, pts,
+                   np.ones(num_trials, dtype=bool), compile_s, run_s)
+
+
+def _trials(num_trials):
+    if not core._is_int(num_trials) or not 1 <= int(num_trials) <= 1_000_000:
+        raise ValueError(f"num_trials must be an integer in [1, 1000000]; got {num_trials!r}")
+    return int(num_trials)
+
+
+def _result(name, scene, config, best, curves, terms, pts, found, compile_s, run_s):
+    nd = scene.ndim
+    best = np.asarray(best, dtype=np.float64)
+    dec = jax.jit(jax.vmap(lambda b: decode(b, scene, config)))
+    way = np.asarray(dec(jnp.asarray(best, scene.lower.dtype)))[:, 1:-1, :nd]
+    return PlanResult(algorithm=name, waypoints=way, samples=np.asarray(pts)[..., :nd],
+                      terms=_to_host(terms), curves=np.asarray(curves, dtype=np.float64),
+                      found=np.asarray(found, dtype=bool), compile_s=compile_s, run_s=run_s)
+
+
+# ----------------------------------------------------------------------------------------------
+# Grid A*
+
+
+def astar_grid_shape(scene: Scene, cell: float) -> tuple[int, ...]:
+    """Cells per axis of the occupancy grid over the box (3-D: over the altitude band)."""
+    lo, hi = _grid_box(scene)
+    return tuple(max(int(math.floor((h - l) / cell)) + 1, 2) for l, h in zip(lo, hi))
+
+
+def _grid_box(scene: Scene):
+    nd = scene.ndim
+    lo = np.asarray(scene.lower, dtype=np.float64)[:nd].copy()
+    hi = np.asarray(scene.upper, dtype=np.float64)[:nd].copy()
+    if nd == 3:
+        lo[2], hi[2] = np.asarray(scene.altitude, dtype=np.float64)
+    return lo, hi
+
+
+def _cell_centres(scene: Scene, shape, cell, dtype):
+    lo, _ = _grid_box(scene)
+    axes = [jnp.asarray(lo[k] + cell * np.arange(n), dtype) for k, n in enumerate(shape)]
+    mesh = jnp.meshgrid(*axes, indexing="ij")
+    pts = [m.reshape(-1) for m in mesh]
+    if scene.ndim == 2:
+        pts.append(jnp.zeros_like(pts[0]))
+    return pts
+
+
+def occupancy(scene: Scene, cell: float, dtype=jnp.float32, margin: float = 0.0) -> jax.Array:
+    """Blocked cells: centre clearance < safety radius + margin + inflation (module docstring)."""
+    from jiwoa.uav.path import segment_clearance
+    shape = astar_grid_shape(scene, cell)
+    pts = _cell_centres(scene, shape, cell, dtype)
+    clear = segment_clearance(pts, pts, scene)
+    half_diag = 0.5 * cell * math.sqrt(scene.ndim)
+    lip = 1.0
+    if scene.has_terrain:
+        lip += float(scene.terrain.lipschitz)
+    blocked = clear < scene.safety_radius.astype(dtype) + margin + lip * half_diag
+    return blocked.reshape(shape)
+
+
+def _resample(cells_world, length, start, goal, n):
+    """n waypoints evenly spaced by arc length along the polyline start, cells..., goal."""
+    cap = cells_world.shape[0]
+    idx = jnp.arange(cap)
+    valid = idx < length
+    # replace the first and last valid cells by the exact start and goal
+    pts = jnp.where((idx == 0)[:, None], start[None], cells_world)
+    pts = jnp.where((idx == length - 1)[:, None], goal[None], pts)
+    pts = jnp.where(valid[:, None], pts, goal[None])
+    seg = jnp.linalg.norm(jnp.diff(pts, axis=0), axis=1)
+    cum = jnp.concatenate([jnp.zeros(1, pts.dtype), jnp.cumsum(seg)])
+    total = cum[-1]
+    targets = total * jnp.arange(1, n + 1, dtype=pts.dtype) / (n + 1)
+    j = jnp.clip(jnp.searchsorted(cum, targets, side="right") - 1, 0, cap - 2)
+    span = jnp.where(seg[j] > 0, seg[j], 1.0)
+    w = jnp.clip((targets - cum[j]) / span, 0.0, 1.0)
+    return pts[j] + w[:, None] * (pts[j + 1] - pts[j])
+
+
+def _astar_program(scene, occ, cell, config, cost):
+    nd = scene.ndim
+    dt = scene.lower.dtype
+    lo = jnp.asarray(_grid_box_traced(scene), dt)
+    shape = jnp.asarray(occ.shape)
+    start_c = jnp.clip(jnp.round((scene.start[:nd] - lo) / cell).astype(jnp.int32), 0, shape - 1)
+    goal_c = jnp.clip(jnp.round((scene.goal[:nd] - lo) / cell).astype(jnp.int32), 0, shape - 1)
+    # the start and goal are valid points (the scene checks them), but their cells can fall
+    # inside the inflation margin: they are always free, so A* can leave and reach them
+    occ = occ.at[tuple(start_c)].set(False).at[tuple(goal_c)].set(False)
+    res = grid.astar(occ, start_c, goal_c)
+    world = lo[None] + cell * res.cells.astype(dt)
+    way = _resample(world, res.length, scene.start[:nd], scene.goal[:nd], config.num_waypoints)
+    full = way if nd == 3 else jnp.concatenate([way, jnp.zeros((way.shape[0], 1), dt)], 1)
+    x = encode(full, scene, config, xp=jnp)
+    terms = evaluate(x, scene, cost, config)
+    pts = sample(decode(x, scene, config), config)
+    return x, terms, pts, res.found, res.cost * cell
+
+
+def _grid_box_traced(scene):
+    nd = scene.ndim
+    lo = scene.lower[:nd]
+    if nd == 3:
+        lo = lo.at[2].set(scene.altitude[0])
+    return lo
+
+
+_astar_jit = jax.jit(_astar_program, static_argnums=(2, 3))
+
+
+def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
+               cost: CostParams = CostParams(), cell: float | None = None,
+               margin: float | None = None, dtype: Any = None) -> PlanResult:
+    """Grid / voxel A* on the scene's occupancy grid, scored like every other planner.
+
+    ``cell``: grid spacing in world units (default: the box's largest extent / 100 in 2-D,
+    / 60 in 3-D); ``margin``: extra inflation of the obstacles beyond the safety radius
+    (default: the cost's ``d_min``, room for the spline to cut the grid path's corners).
+    ``curves`` is ``[1, 1]`` (the final cost), ``found`` says whether the grid
+    has a path at all; ``terms`` score its spline (which can still be infeasible: the spline
+    through resampled waypoints cuts corners the grid path did not).
+    """
+    check_cost_params(cost)
+    dt = core.resolve_dtype(dtype)
+    lo, hi = _grid_box(scene)
+    if cell is None:
+        cell = float(np.max(hi - lo)) / (100.0 if scene.ndim == 2 else 60.0)
+    if not isinstance(cell, (int, float)) or not math.isfinite(cell) or cell <= 0:
+        raise ValueError(f"cell must be a positive grid spacing; got {cell!r}")
+    cell = float(cell)
+    margin = float(cost.d_min) if margin is None else margin
+    if not math.isfinite(margin) or margin < 0:
+        raise ValueError(f"margin must be a finite number >= 0; got {margin!r}")
+    cells = int(np.prod(astar_grid_shape(scene, cell)))
+    if cells > 4_000_000:
+        raise ValueError(f"cell = {cell} gives a grid of {cells} cells; the limit is 4,000,000: "
+                         "choose a larger cell")
+    from jiwoa.uav.scene import cast_scene
+    scene = cast_scene(scene, dt)
+    cost = CostParams(*(jnp.asarray(v, dt) for v in cost))
+    t0 = time.perf_counter()
+    occ = jax.block_until_ready(occupancy(scene, cell, dt, margin))
+    compiled = _astar_jit.lower(scene, occ, cell, config, cost).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    occ = jax.block_until_ready(occupancy(scene, cell, dt, margin))
+    x, terms, pts, found, _ = jax.block_until_ready(compiled(scene, occ, cost))
+    run_s = time.perf_counter() - t0
+    terms = jax.tree_util.tree_map(lambda v: v[None], terms)
+    return _result("astar", scene, config, np.asarray(x)[None],
+                   np.asarray(terms.cost, dtype=np.float64)[:, None], terms,
+                   np.asarray(pts)[None], np.asarray(found)[None], compile_s, run_s)
+
+
+# ----------------------------------------------------------------------------------------------
+# Many tasks
+
+
+class TasksResult(NamedTuple):
+    """``plan_tasks`` output: ``terms`` leaves ``[num_tasks, num_trials]``; ``best`` the
+    decision vectors ``[num_tasks, num_trials, dim]``."""
+
+    algorithm: str
+    best: np.ndarray
+    terms: PathTerms
+    compile_s: float
+    run_s: float
+
+    @property
+    def plans_per_second(self) -> float:
+        return float(np.prod(self.best.shape[:2])) / self.run_s
+
+
+def _tasks_program(optimizer, keys, problem, params, config, starts, goals):
+    def one(start, goal):
+        scene = problem.data.scene.with_endpoints(start, goal)
+        p = dataclasses.replace(problem, data=PathData(scene, problem.data.params))
+        state, _ = core._run_batch(optimizer, keys, p, params)
+        terms, _ = _score(state.best_position, scene, problem.data.params, config)
+        return state.best_position, terms
+    return jax.vmap(one)(starts, goals)
+
+
+_tasks_jit = jax.jit(_tasks_program, static_argnums=(0, 4))
+
+
+def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfig = PathConfig(),
+               cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
+               num_trials: int = 10, seed: int = 0, dtype: Any = None, **options) -> TasksResult:
+    """Plan N pick tasks (``starts``, ``goals``: ``[N, ndim]``) x ``num_trials`` in one call.
+
+    Every task must be valid in the scene (inside the box and the altitude band, clear of every
+    obstacle by the safety radius): checked on the host first, with the task's index in the
+    message.
+    """
+    from jiwoa.uav.scene import SceneError, _check_endpoint
+    nd = scene.ndim
+    starts = np.asarray(starts, dtype=np.float64)
+    goals = np.asarray(goals, dtype=np.float64)
+    if starts.ndim != 2 or starts.shape[1] != nd or goals.shape != starts.shape:
+        raise ValueError(f"starts and goals must both have shape [num_tasks, {nd}]; got "
+                         f"{starts.shape} and {goals.shape}")
+    if nd == 2:
+        starts = np.concatenate([starts, np.zeros((len(starts), 1))], 1)
+        goals = np.concatenate([goals, np.zeros((len(goals), 1))], 1)
+    for i in range(len(starts)):
+        for label, p in (("start", starts[i]), ("goal", goals[i])):
+            try:
+                _check_endpoint(scene, p, label, f"task {i}")
+            except SceneError as err:
+                raise SceneError(str(err)) from None
+    spec = algorithms.get(algorithm)
+    optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
+    problem = path_problem(scene, config, cost)
+    keys = core.trial_keys(seed, _trials(num_trials))
+    problem, params = core.prepare(optimizer, problem, params, dtype)
+    dt = problem.dtype
+    s, g = jnp.asarray(starts, dt), jnp.asarray(goals, dt)
+    t0 = time.perf_counter()
+    compiled = _tasks_jit.lower(optimizer, keys, problem, params, config, s, g).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    best, terms = jax.block_until_ready(compiled(keys, problem, params, s, g))
+    run_s = time.perf_counter() - t0
+    return TasksResult(algorithm=algorithm, best=np.asarray(best), terms=_to_host(terms),
+                       compile_s=compile_s, run_s=run_s)
