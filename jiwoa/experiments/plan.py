@@ -274,7 +274,8 @@ def _save(path: Path, res: planning.PlanResult, fingerprint: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"fingerprint": np.array(fingerprint), "waypoints": res.waypoints,
                "samples": res.samples, "curves": res.curves, "found": res.found,
-               "compile_s": np.array(res.compile_s), "run_s": np.array(res.run_s)}
+               "compile_s": np.array(res.compile_s), "run_s": np.array(res.run_s),
+               "grid_length": np.array(np.nan if res.grid_length is None else res.grid_length)}
     payload.update({f"t_{k}": np.asarray(getattr(res.terms, k)) for k in _FIELDS})
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
     os.close(fd)
@@ -297,7 +298,9 @@ def _load(path: Path, name: str, fingerprint: str) -> planning.PlanResult | None
             return planning.PlanResult(algorithm=name, waypoints=z["waypoints"],
                                        samples=z["samples"], terms=terms, curves=z["curves"],
                                        found=z["found"], compile_s=float(z["compile_s"]),
-                                       run_s=float(z["run_s"]))
+                                       run_s=float(z["run_s"]),
+                                       grid_length=None if np.isnan(z["grid_length"])
+                                       else float(z["grid_length"]))
     except (OSError, ValueError, KeyError):  # damaged: recompute, never trust
         return None
 
@@ -436,6 +439,7 @@ def summarise(res: planning.PlanResult, num_steps: int) -> dict:
         "seconds_per_plan": res.seconds_per_plan, "compile_s": res.compile_s,
         "run_s": res.run_s,
         "convergence_step_median": float(np.median(conv)),
+        "grid_path_length": res.grid_length,
         "seconds_to_converge_mean": float(np.mean(t_conv)),
     }
     return out
@@ -574,6 +578,13 @@ def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elaps
             row.insert(5, _f(s.get("optimum_ratio"), 3))
         rows.append(row)
     lines += [report.markdown_table(header, rows), ""]
+    if "astar" in summaries:
+        s = summaries["astar"]
+        gl = s.get("grid_path_length")
+        lines += [("A*'s grid path itself (polyline of cell centres) has length "
+                   f"{gl:.2f}; the row above scores the spline through its {study.num_waypoints} "
+                   "resampled waypoints." if gl is not None and math.isfinite(gl)
+                   else "A* found no grid path (the inflated obstacles close the way)."), ""]
     lines += ["Failed constraints (fraction of trials):", ""]
     vk = ("collision", "band", "bounds", "turn", "pitch")
     lines += [report.markdown_table(["algorithm"] + list(vk) + ["min clearance"],

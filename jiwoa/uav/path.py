@@ -14,8 +14,8 @@ Everything below is computed on the polyline through those dense samples (segmen
   segment to the nearest obstacle surface. Spheres and 2-D circles: the exact point-segment
   distance. Capped vertical cylinders: ``max(radial, vertical)`` excess of the segment, a lower
   bound that is exact for full-height columns. Terrain: the vertical clearance
-  ``z - ground(x, y)`` at both ends, lowered by the ground's Lipschitz bound over the segment,
-  ``(c_a + c_b - |dz| - L_g |dxy|) / 2``. A segment is in collision when its clearance is below
+  ``z - ground(x, y)`` at both ends, lowered by a bound L_g of the ground's slope over the
+  segment (:func:`terrain_slope_bound`), ``(c_a + c_b - |dz| - L_g |dxy|) / 2``. A segment is in collision when its clearance is below
   the scene's ``safety_radius``; because the bound is certified, a path through an obstacle is
   never reported feasible.
 * **F1 threat** (5.5), as printed, with ``d_tb`` = the clearance of segment t (>= 0) and
@@ -55,7 +55,7 @@ from jiwoa.uav import spline
 from jiwoa.uav.scene import Scene, ground_height
 
 __all__ = ["PathConfig", "CostParams", "PathTerms", "PathData", "PathCost", "evaluate",
-           "decode", "encode", "path_problem", "FRAMES", "ALTITUDE_FLOOR", "AHP_WEIGHTS"]
+           "decode", "encode", "evaluate_nodes", "path_problem", "FRAMES", "ALTITUDE_FLOOR", "AHP_WEIGHTS"]
 
 AHP_WEIGHTS = (0.3531, 0.4519, 0.1950)  # section 5.5
 ALTITUDE_FLOOR = 1e-2  # floor of F3's denominator 1 - cos(.)
@@ -301,9 +301,35 @@ def segment_clearance(a, b, scene: Scene) -> jax.Array:
                                    scene.terrain)
         ca = a[2] - ground_height(t, a[0], a[1])
         cb = b[2] - ground_height(t, b[0], b[1])
-        slack = jnp.abs(ab[2]) + t.lipschitz * _norm_rows(ab[:2])
+        slack = jnp.abs(ab[2]) + terrain_slope_bound(a, ab, t) * _norm_rows(ab[:2])
         best = jnp.minimum(best, 0.5 * (ca + cb - slack))
     return best
+
+
+def terrain_slope_bound(a, ab, terrain, reach=0.0) -> jax.Array:
+    """An upper bound of |grad ground| over each segment ``a + s ab`` (``[S]``).
+
+    The sinusoids contribute their global bound; peak k contributes
+    ``2 |h| / min(xs, ys) * g(rho)``, with rho = the segment's distance to the peak's centre
+    over max(xs, ys) (a lower bound of the peak's normalised radius on the segment) and
+    ``g(rho) = rho exp(-rho^2)`` beyond its maximum at 1/sqrt(2), ``1/sqrt(2e)`` before:
+    the peak's gradient is ``2 h exp(-rho^2) (u / xs, v / ys)``. ``reach``: the bound holds
+    within that horizontal distance of the segments too.
+    """
+    inv = _inverse_square(ab[:2])
+    peaks = terrain.peaks
+
+    def peak(k, acc):
+        px, py, h, sx, sy = (peaks[k, i] for i in range(5))
+        dist = _segment_ball_distance(a[:2], ab[:2], inv, (px, py), 0.0)
+        rho = jnp.maximum(dist - reach, 0.0) / jnp.maximum(sx, sy)
+        g = jnp.where(rho >= 1.0 / math.sqrt(2.0), rho * jnp.exp(-rho * rho),
+                      1.0 / math.sqrt(2.0 * math.e))
+        return acc + jnp.where(terrain.peak_mask[k], 2.0 * jnp.abs(h) / jnp.minimum(sx, sy) * g,
+                               0.0)
+
+    zero = jnp.zeros(a[0].shape, a[0].dtype)
+    return terrain.base_lipschitz + jax.lax.fori_loop(0, peaks.shape[0], peak, zero)
 
 
 def _norm_rows(rows):
@@ -339,9 +365,15 @@ def _threat(seg_len, clearance, d_min):
 
 def evaluate(x: jax.Array, scene: Scene, params: CostParams, config: PathConfig) -> PathTerms:
     """Every cost term and constraint measure of one decision vector (jit/vmap/grad-able)."""
-    dt = x.dtype
+    return evaluate_nodes(decode(x, scene, config), scene, params, config)
+
+
+def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
+                   config: PathConfig) -> PathTerms:
+    """:func:`evaluate` of the nodes ``[num_waypoints + 2, 3]`` (start, waypoints, goal) in
+    world coordinates, whatever the frame (used to score A*'s waypoints as they are)."""
+    dt = nodes.dtype
     p = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dt), params)
-    nodes = decode(x, scene, config)
     pts = _rows(nodes, config)                                       # 3 x [M]
     a = [r[:-1] for r in pts]
     b = [r[1:] for r in pts]

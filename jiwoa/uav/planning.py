@@ -33,7 +33,7 @@ import numpy as np
 from jiwoa import algorithms, core
 from jiwoa.uav import grid
 from jiwoa.uav.path import (CostParams, PathConfig, PathData, PathTerms, check_cost_params,
-                            decode, encode, evaluate, path_problem, sample)
+                            decode, evaluate, evaluate_nodes, path_problem, sample)
 from jiwoa.uav.scene import Scene
 
 __all__ = ["PlanResult", "plan", "plan_astar", "plan_tasks", "TasksResult", "occupancy",
@@ -61,6 +61,7 @@ class PlanResult(NamedTuple):
     found: np.ndarray
     compile_s: float
     run_s: float
+    grid_length: float | None = None  # A*: length of the grid path itself (world units)
 
     @property
     def num_trials(self) -> int:
@@ -171,16 +172,27 @@ def _cell_centres(scene: Scene, shape, cell, dtype):
 
 
 def occupancy(scene: Scene, cell: float, dtype=jnp.float32, margin: float = 0.0) -> jax.Array:
-    """Blocked cells: centre clearance < safety radius + margin + inflation (module docstring)."""
-    from jiwoa.uav.path import segment_clearance
+    """Blocked cells: centre clearance < safety radius + margin + inflation (module docstring).
+
+    The start and the goal are valid points that may lie inside the inflation margin: every
+    cell within two cell diagonals of either whose centre keeps the safety radius (uninflated)
+    is free, so A* can leave the start and reach the goal.
+    """
+    from jiwoa.uav.path import segment_clearance, terrain_slope_bound
     shape = astar_grid_shape(scene, cell)
     pts = _cell_centres(scene, shape, cell, dtype)
     clear = segment_clearance(pts, pts, scene)
     half_diag = 0.5 * cell * math.sqrt(scene.ndim)
     lip = 1.0
-    if scene.has_terrain:
-        lip += float(scene.terrain.lipschitz)
-    blocked = clear < scene.safety_radius.astype(dtype) + margin + lip * half_diag
+    if scene.has_terrain:  # the ground's slope bound within half a cell diagonal of the centre
+        zero = [jnp.zeros_like(v) for v in pts]
+        lip = 1.0 + terrain_slope_bound(pts, zero, scene.terrain, reach=half_diag)
+    safety = scene.safety_radius.astype(dtype)
+    blocked = clear < safety + margin + lip * half_diag
+    for end in (scene.start, scene.goal):
+        d2 = sum((p - end[k].astype(dtype)) ** 2 for k, p in enumerate(pts[: scene.ndim]))
+        near = d2 <= (4.0 * half_diag) ** 2
+        blocked = blocked & ~(near & (clear >= safety))
     return blocked.reshape(shape)
 
 
@@ -217,10 +229,10 @@ def _astar_program(scene, occ, cell, config, cost):
     world = lo[None] + cell * res.cells.astype(dt)
     way = _resample(world, res.length, scene.start[:nd], scene.goal[:nd], config.num_waypoints)
     full = way if nd == 3 else jnp.concatenate([way, jnp.zeros((way.shape[0], 1), dt)], 1)
-    x = encode(full, scene, config, xp=jnp)
-    terms = evaluate(x, scene, cost, config)
-    pts = sample(decode(x, scene, config), config)
-    return x, terms, pts, res.found, res.cost * cell
+    nodes = jnp.concatenate([scene.start[None], full, scene.goal[None]], axis=0)
+    terms = evaluate_nodes(nodes, scene, cost, config)
+    pts = sample(nodes, config)
+    return nodes, terms, pts, res.found, res.cost * cell
 
 
 def _grid_box_traced(scene):
@@ -270,12 +282,15 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     occ = jax.block_until_ready(occupancy(scene, cell, dt, margin))
-    x, terms, pts, found, _ = jax.block_until_ready(compiled(scene, occ, cost))
+    nodes, terms, pts, found, grid_length = jax.block_until_ready(compiled(scene, occ, cost))
     run_s = time.perf_counter() - t0
-    terms = jax.tree_util.tree_map(lambda v: v[None], terms)
-    return _result("astar", scene, config, np.asarray(x)[None],
-                   np.asarray(terms.cost, dtype=np.float64)[:, None], terms,
-                   np.asarray(pts)[None], np.asarray(found)[None], compile_s, run_s)
+    terms = jax.tree_util.tree_map(lambda v: np.asarray(v)[None], terms)
+    nd = scene.ndim
+    return PlanResult(algorithm="astar", waypoints=np.asarray(nodes)[None, 1:-1, :nd],
+                      samples=np.asarray(pts)[None, :, :nd], terms=terms,
+                      curves=np.asarray(terms.cost, dtype=np.float64)[:, None],
+                      found=np.asarray(found)[None], compile_s=compile_s, run_s=run_s,
+                      grid_length=float(grid_length))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -298,13 +313,23 @@ class TasksResult(NamedTuple):
 
 
 def _tasks_program(optimizer, keys, problem, params, config, starts, goals):
-    def one(start, goal):
+    """Tasks x trials as ONE flat vmap over (task, trial) pairs (faster on XLA's CPU than a
+    vmap of vmaps); trial j of every task uses trial key j."""
+    num_tasks, num_trials = starts.shape[0], keys.shape[0]
+    flat_keys = jnp.tile(keys, (num_tasks,) + (1,) * (keys.ndim - 1))
+    flat_starts = jnp.repeat(starts, num_trials, axis=0)
+    flat_goals = jnp.repeat(goals, num_trials, axis=0)
+
+    def one(key, start, goal):
         scene = problem.data.scene.with_endpoints(start, goal)
         p = dataclasses.replace(problem, data=PathData(scene, problem.data.params))
-        state, _ = core._run_batch(optimizer, keys, p, params)
-        terms, _ = _score(state.best_position, scene, problem.data.params, config)
-        return state.best_position, terms
-    return jax.vmap(one)(starts, goals)
+        state, _ = core.run(optimizer, key, p, params)
+        return state.best_position, evaluate(state.best_position, scene, problem.data.params,
+                                             config)
+
+    best, terms = jax.vmap(one)(flat_keys, flat_starts, flat_goals)
+    shape = (num_tasks, num_trials)
+    return jax.tree_util.tree_map(lambda v: v.reshape(shape + v.shape[1:]), (best, terms))
 
 
 _tasks_jit = jax.jit(_tasks_program, static_argnums=(0, 4))

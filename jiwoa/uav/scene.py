@@ -58,7 +58,8 @@ class Terrain:
 
     The peaks are read with x and y in their places (DESIGN.md section 3: the printed formula
     swaps them). ``coef`` = (a, b, c, d, e, f, g); ``peaks [P, 5]`` = (x, y, h, xs, ys) with a
-    mask; ``lipschitz`` bounds |grad ground| (computed on the host from the coefficients).
+    mask; ``lipschitz`` bounds |grad ground| everywhere and ``base_lipschitz`` the sinusoid
+    part alone (both computed on the host from the coefficients).
     """
 
     coef: Any
@@ -68,11 +69,12 @@ class Terrain:
     peaks: Any
     peak_mask: Any
     lipschitz: Any
+    base_lipschitz: Any
 
 
 jax.tree_util.register_dataclass(
     Terrain, data_fields=["coef", "scale", "amplitude", "base", "peaks", "peak_mask",
-                          "lipschitz"], meta_fields=[])
+                          "lipschitz", "base_lipschitz"], meta_fields=[])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -420,9 +422,10 @@ def _parse_terrain(raw: Mapping, where: str, lower, upper, enabled: bool) -> Ter
         arr = np.array([[0.0, 0.0, 0.0, 1.0, 1.0]])
         mask = np.zeros(1, dtype=bool)
     lip = terrain_lipschitz(coef, scale, amplitude, arr[mask])
+    base_lip = terrain_lipschitz(coef, scale, amplitude, np.zeros((0, 5)))
     return Terrain(coef=np.asarray(coef), scale=np.float64(scale),
                    amplitude=np.float64(amplitude), base=np.float64(base), peaks=arr,
-                   peak_mask=mask, lipschitz=np.float64(lip))
+                   peak_mask=mask, lipschitz=np.float64(lip), base_lipschitz=np.float64(base_lip))
 
 
 def _warehouse_columns(raw: Mapping, where: str, lower, upper) -> list[list[float]]:

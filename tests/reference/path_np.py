@@ -1,0 +1,270 @@
+"""Plain-NumPy float64 transcription of the path cost (``jiwoa.uav.path.evaluate``).
+
+Written from the docstrings of ``jiwoa.uav.path`` and sections 5.1-5.5 of the paper, with
+the readings of DESIGN.md section 3; it does not import the jax code. Shared pieces: the
+interpolating B-spline sample matrix of ``jiwoa.uav.spline`` (tested against scipy on its own;
+the control-point spline here is built with scipy's ``BSpline.design_matrix``), and the
+scene's host-computed slope bound of the ground's sinusoids (``base_lipschitz``, a number of the
+scene, tested separately). The terrain clearance lowers the vertical clearance of both ends by
+a slope bound over the segment: the sinusoids' global bound plus, per Gaussian peak, the
+largest gradient the peak can have at the segment's nearest normalised radius.
+
+Frames: ``perpendicular`` (offsets along the horizontal normal of the start-goal line, and in
+3-D along the vertical, from the evenly spaced points of that line), ``line`` (free offsets
+from the same points), ``absolute`` (world coordinates). Splines: ``interpolate`` (through the
+nodes; turning angles at the nodes) and ``control`` (the nodes are control points; turning
+angles at the curve's points at the node parameters i / (n + 1)).
+
+Everything is written with explicit per-segment / per-obstacle loops where that is clearer:
+scenes here are small.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.interpolate import BSpline
+
+from jiwoa.uav.spline import interpolation_matrix
+
+ALTITUDE_FLOOR = 1e-2  # the floor of F3's denominator 1 - cos(.) (module docstring)
+AHP = (0.3531, 0.4519, 0.1950)
+
+
+def scene_arrays(scene) -> dict:
+    """The scene's leaves as NumPy float64 arrays (masks: bool) plus its static fields."""
+    f = lambda v: np.asarray(v, dtype=np.float64)  # noqa: E731
+    t = scene.terrain
+    sph = f(scene.spheres).reshape(-1, 4)[np.asarray(scene.sphere_mask, bool).reshape(-1)]
+    cyl = f(scene.cylinders).reshape(-1, 5)[np.asarray(scene.cylinder_mask, bool).reshape(-1)]
+    peaks = f(t.peaks).reshape(-1, 5)[np.asarray(t.peak_mask, bool).reshape(-1)]
+    return dict(lower=f(scene.lower), upper=f(scene.upper), start=f(scene.start),
+                goal=f(scene.goal), safety=float(scene.safety_radius), altitude=f(scene.altitude),
+                spheres=sph, cylinders=cyl, has_terrain=bool(scene.has_terrain),
+                ndim=int(scene.ndim), coef=f(t.coef), scale=float(t.scale),
+                amplitude=float(t.amplitude), base=float(t.base), peaks=peaks,
+                lipschitz=float(t.lipschitz),
+                base_lipschitz=float(getattr(t, "base_lipschitz", t.lipschitz)))
+
+
+def ground(sc: dict, x, y):
+    """Section 5.1's ground in world units (peaks with x and y in their places)."""
+    a, b, c, d, e, f, g = sc["coef"]
+    u = np.asarray(x, dtype=np.float64) / sc["scale"]
+    v = np.asarray(y, dtype=np.float64) / sc["scale"]
+    r = np.sqrt(u * u + v * v)
+    z0 = (np.sin(v + a) + b * np.sin(u) + c * np.cos(d * r) + e * np.cos(v)
+          + f * np.sin(f * r) + g * np.cos(v))
+    out = sc["base"] + sc["amplitude"] * z0
+    for px, py, h, xs, ys in sc["peaks"]:
+        out = out + h * np.exp(-((x - px) / xs) ** 2 - ((y - py) / ys) ** 2)
+    return out
+
+
+def waypoint_dims(ndim: int, frame: str) -> int:
+    return ndim - 1 if frame == "perpendicular" else ndim
+
+
+def decode(x, sc: dict, num_waypoints: int, frame: str = "perpendicular") -> np.ndarray:
+    """Nodes [n + 2, 3]: start, waypoints, goal."""
+    n, nd = num_waypoints, sc["ndim"]
+    start, goal = sc["start"], sc["goal"]
+    x = np.asarray(x, dtype=np.float64).reshape(n, waypoint_dims(nd, frame))
+    on_line = np.array([start + (i + 1) / (n + 1) * (goal - start) for i in range(n)])
+    way = np.zeros((n, 3))
+    if frame == "absolute":
+        way[:, :nd] = x
+    elif frame == "line":
+        way[:, :nd] = x
+        way += on_line
+    elif frame == "perpendicular":
+        d = goal[:2] - start[:2]
+        length = math.hypot(*d)
+        h = d / length if length > 0 else np.array([1.0, 0.0])
+        normal = np.array([-h[1], h[0], 0.0])
+        way = on_line + x[:, :1] * normal[None]
+        if nd == 3:
+            way[:, 2] += x[:, 1]
+    else:
+        raise ValueError(frame)
+    return np.vstack([start[None], way, goal[None]])
+
+
+def clamped_uniform_knots(num_points: int) -> np.ndarray:
+    return np.concatenate([np.zeros(3), np.linspace(0, 1, num_points - 2), np.ones(3)])
+
+
+def sample_matrix(num_points: int, num_samples: int, spline: str = "interpolate"):
+    if spline == "interpolate":
+        return interpolation_matrix(num_points, num_samples)
+    if spline == "control":
+        u = np.linspace(0.0, 1.0, num_samples)
+        return BSpline.design_matrix(u, clamped_uniform_knots(num_points), 3).toarray()
+    raise ValueError(spline)
+
+
+def samples(nodes: np.ndarray, num_samples: int, spline: str = "interpolate") -> np.ndarray:
+    return sample_matrix(len(nodes), num_samples, spline) @ nodes
+
+
+def turn_points(nodes: np.ndarray, spline: str = "interpolate") -> np.ndarray:
+    """Where the turning angles are taken: the curve at the node parameters."""
+    if spline == "interpolate":
+        return nodes
+    n = len(nodes)
+    u = np.linspace(0.0, 1.0, n)
+    return BSpline.design_matrix(u, clamped_uniform_knots(n), 3).toarray() @ nodes
+
+
+def point_segment_distance(a, b, c):
+    """Exact distance from each segment a[i] -> b[i] to the point c (any dimension)."""
+    ab = b - a
+    l2 = np.sum(ab * ab, axis=-1)
+    s = np.where(l2 > 0, np.sum((c - a) * ab, axis=-1) / np.where(l2 > 0, l2, 1.0), 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    return np.linalg.norm(a + s[:, None] * ab - c, axis=-1)
+
+
+def slope_bound(a: np.ndarray, b: np.ndarray, sc: dict) -> np.ndarray:
+    """Upper bound of |grad ground| over each segment a[i] -> b[i] (horizontal parts used).
+
+    A peak h exp(-(X/xs)^2 - (Y/ys)^2) has gradient 2 h e^{-rho^2} (X/xs^2, Y/ys^2), rho its
+    normalised radius, so |grad| <= 2 |h| / min(xs, ys) * rho e^{-rho^2}; on the segment rho is
+    at least (distance to the centre) / max(xs, ys), and rho e^{-rho^2} rises to its maximum
+    1/sqrt(2e) at rho = 1/sqrt(2), then falls.
+    """
+    out = np.full(len(a), sc["base_lipschitz"])
+    for px, py, h, xs, ys in sc["peaks"]:
+        rho = point_segment_distance(a[:, :2], b[:, :2], np.array([px, py])) / max(xs, ys)
+        g = np.where(rho >= 1 / math.sqrt(2), rho * np.exp(-rho * rho),
+                     1 / math.sqrt(2 * math.e))
+        out = out + 2 * abs(h) / min(xs, ys) * g
+    return out
+
+
+def segment_clearance(a: np.ndarray, b: np.ndarray, sc: dict) -> np.ndarray:
+    """Certified lower bound of the clearance of each segment a[i] -> b[i] ([S, 3])."""
+    best = np.full(len(a), np.inf)
+    for x, y, z, r in sc["spheres"]:
+        best = np.minimum(best, point_segment_distance(a, b, np.array([x, y, z])) - r)
+    for x, y, zb, zt, r in sc["cylinders"]:
+        radial = point_segment_distance(a[:, :2], b[:, :2], np.array([x, y])) - r
+        zlo, zhi = np.minimum(a[:, 2], b[:, 2]), np.maximum(a[:, 2], b[:, 2])
+        vertical = np.maximum(zb - zhi, zlo - zt)
+        best = np.minimum(best, np.maximum(radial, vertical))
+    if sc["has_terrain"]:
+        ca = a[:, 2] - ground(sc, a[:, 0], a[:, 1])
+        cb = b[:, 2] - ground(sc, b[:, 0], b[:, 1])
+        dz = np.abs(b[:, 2] - a[:, 2])
+        dxy = np.linalg.norm(b[:, :2] - a[:, :2], axis=-1)
+        best = np.minimum(best, 0.5 * (ca + cb - dz - slope_bound(a, b, sc) * dxy))
+    return best
+
+
+def threat(seg_len, d_tb, d_min):
+    """Section 5.5's q_t, as printed (d_tb clipped at 0)."""
+    d = np.maximum(d_tb, 0.0)
+    out = np.zeros_like(d)
+    near = d <= d_min
+    mid = (d > d_min) & (d <= 3 * d_min)
+    out[near] = seg_len[near] * np.cos(np.pi * d[near] / (3 * d_min))
+    out[mid] = math.sqrt(3) / 3 * seg_len[mid] * np.cos(np.pi * d[mid] / (6 * d_min))
+    return out
+
+
+def angle_between(u, v):
+    """Angle between 2-D vectors u and v (0 when either is zero)."""
+    nu, nv = math.hypot(*u), math.hypot(*v)
+    if nu == 0 or nv == 0:
+        return 0.0
+    return math.atan2(abs(u[0] * v[1] - u[1] * v[0]), u[0] * v[0] + u[1] * v[1])
+
+
+def evaluate(x, scene, params=None, num_waypoints=4, num_samples=32, frame="perpendicular",
+             spline="interpolate") -> dict:
+    """Every field of ``PathTerms`` plus ``slack`` / ``slack_m``: how close the nearest single
+    constraint is to its limit / its tightened limit (to know when a bool is robust)."""
+    sc = scene if isinstance(scene, dict) else scene_arrays(scene)
+    p = dict(w_threat=AHP[0], w_length=AHP[1], w_altitude=AHP[2], d_min=2.0,
+             max_turn=math.radians(60), max_pitch=math.radians(45), penalty=100.0,
+             infeasible=1.0, margin=0.01)
+    if params is not None:
+        p.update({k: float(v) for k, v in (params._asdict() if hasattr(params, "_asdict")
+                                             else params).items()})
+    nd = sc["ndim"]
+    nodes = decode(x, sc, num_waypoints, frame)
+    pts = samples(nodes, num_samples, spline)
+    a, b = pts[:-1], pts[1:]
+    seg = b - a
+    seg_len = np.linalg.norm(seg, axis=-1)
+    horiz = np.linalg.norm(seg[:, :2], axis=-1)
+    clear = segment_clearance(a, b, sc)
+    lower, upper = sc["lower"], sc["upper"]
+    diag = float(np.linalg.norm(upper - lower))
+    m = p["margin"]
+    safety = sc["safety"]
+    gaps, gaps_m = [], []  # signed distances of every constraint element to its limit
+
+    F1 = float(np.sum(threat(seg_len, clear, p["d_min"])))
+    F2 = float(np.sum(seg_len))
+
+    collision = float(np.sum(np.maximum(safety - clear, 0.0)))
+    collision_m = float(np.sum(np.maximum(safety + m - clear, 0.0)))
+    gaps.append(clear - safety)
+    gaps_m.append(clear - safety - m)
+
+    def outside(lo, hi, v, mm):
+        return float(np.sum(np.maximum(lo + mm - v, 0.0) + np.maximum(v - hi + mm, 0.0)))
+
+    bounds = sum(outside(lower[k], upper[k], pts[:, k], 0.0) for k in range(nd))
+    bounds_m = sum(outside(lower[k], upper[k], pts[:, k], m) for k in range(nd))
+    for k in range(nd):
+        for mm, gl in ((0.0, gaps), (m, gaps_m)):
+            gl.append(pts[:, k] - lower[k] - mm)
+            gl.append(upper[k] - pts[:, k] - mm)
+
+    poly = turn_points(nodes, spline)
+    beta = np.array([angle_between(poly[i, :2] - poly[i - 1, :2],
+                                   poly[i + 1, :2] - poly[i, :2])
+                     for i in range(1, len(poly) - 1)])
+    turn = float(np.sum(np.maximum(beta - p["max_turn"], 0.0)))
+    turn_m = float(np.sum(np.maximum(beta - p["max_turn"] + m / diag, 0.0)))
+    gaps.append((p["max_turn"] - beta) * diag / np.pi)
+    gaps_m.append((p["max_turn"] - m / diag - beta) * diag / np.pi)
+
+    if nd == 3:
+        h0, h1 = sc["altitude"]
+        dz = seg[:, 2]
+        denom = np.maximum(1.0 - np.cos(2 * np.pi * (b[:, 2] - h0) / (h1 - h0)), ALTITUDE_FLOOR)
+        F3 = float(np.sum(dz * dz / denom))
+        band = outside(h0, h1, pts[:, 2], 0.0)
+        band_m = outside(h0, h1, pts[:, 2], m)
+        for mm, gl in ((0.0, gaps), (m, gaps_m)):
+            gl.append(pts[:, 2] - h0 - mm)
+            gl.append(h1 - pts[:, 2] - mm)
+        climb = np.abs(dz) - math.tan(p["max_pitch"]) * horiz
+        pitch = float(np.sum(np.maximum(climb, 0.0)))
+        # the margin tightens the climb by (margin / diagonal) per unit of segment length
+        pitch_m = float(np.sum(np.maximum(climb + m / diag * seg_len, 0.0)))
+        gaps.append(-climb)
+        gaps_m.append(-climb - m / diag * seg_len)
+        mu = np.array([math.atan2(abs(d), h) if (d != 0 or h != 0) else 0.0
+                       for d, h in zip(dz, horiz)])
+        max_pitch = float(np.max(mu))
+    else:
+        F3 = band = band_m = pitch = pitch_m = max_pitch = 0.0
+
+    violation = collision + band + bounds + pitch + turn * diag / np.pi
+    violation_m = collision_m + band_m + bounds_m + pitch_m + turn_m * diag / np.pi
+    penalty = p["penalty"] * violation_m + p["infeasible"] * diag * (violation_m > 0)
+    cost = p["w_threat"] * F1 + p["w_length"] * F2 + p["w_altitude"] * F3 + penalty
+    return dict(cost=cost, threat=F1, length=F2, altitude=F3, penalty=penalty,
+                collision=collision, band=band, bounds=bounds, turn=turn, pitch=pitch,
+                feasible=bool(violation <= 0), min_clearance=float(np.min(clear)),
+                max_turn=float(np.max(beta)), mean_turn=float(np.mean(beta)),
+                max_pitch=max_pitch,
+                slack=float(np.min(np.abs(np.concatenate(gaps)))),
+                slack_m=float(np.min(np.abs(np.concatenate(gaps_m)))),
+                violation=violation, violation_m=violation_m,
+                nodes=nodes, samples=pts, clearance=clear, seg_len=seg_len)
