@@ -392,6 +392,35 @@ def test_brute_force_sees_both_outcomes():
     assert all(v == {"collision", "clear"} for v in seen.values()), seen
 
 
+def test_terrain_slope_bound_bounds_the_gradient_on_each_segment():
+    """The segment-local slope bound behind the terrain clearance: |grad ground| at 64 points of
+    each of 64 random segments (short and long, near and far from the peaks) stays below it."""
+    from jiwoa.uav.scene import ground_height
+    with jax.enable_x64(True):
+        rng = np.random.default_rng(0)
+        for peaks in (TABLES["terrain"]["terrain"]["peaks"],
+                      [dict(center=[2, 3], height=-9.0, spread=[0.5, 3.0]),
+                       dict(center=[-6, -1], height=4.0, spread=[1.0, 1.0])]):
+            t = dict(TABLES["terrain"], terrain=dict(TABLES["terrain"]["terrain"], peaks=peaks))
+            scene = parse_scene(t, dtype=np.float64)
+            terrain = scene.terrain
+            a = rng.uniform(-10, 10, (64, 3))
+            b = a + rng.normal(size=(64, 3)) * rng.choice([0.1, 1.0, 5.0], (64, 1))
+            bound = np.asarray(jax.jit(path.terrain_slope_bound)(
+                [jnp.asarray(a[:, k]) for k in range(3)],
+                [jnp.asarray(b[:, k] - a[:, k]) for k in range(3)], terrain))
+            np.testing.assert_allclose(bound, path_np.slope_bound(a, b, path_np.scene_arrays(
+                scene)), rtol=1e-12)
+            s = np.linspace(0, 1, 64)
+            pts = (a[:, None, :2] + s[None, :, None] * (b - a)[:, None, :2]).reshape(-1, 2)
+            grad = jax.jit(jax.vmap(jax.grad(lambda x, y: ground_height(terrain, x, y),
+                                             argnums=(0, 1))))(jnp.asarray(pts[:, 0]),
+                                                               jnp.asarray(pts[:, 1]))
+            norm = np.hypot(np.asarray(grad[0]), np.asarray(grad[1])).reshape(64, 64)
+            assert np.all(norm.max(axis=1) <= bound * (1 + 1e-9)), np.max(norm.max(1) / bound)
+            assert np.all(bound <= float(terrain.lipschitz) * (1 + 1e-9))  # never worse
+
+
 # ----------------------------------------------------------------------------- obstacles in the way
 
 def _line_samples(scene):
@@ -601,10 +630,11 @@ def test_gradient_matches_finite_differences_float64():
 # ----------------------------------------------------------------------------- threat, altitude
 
 def test_threat_is_continuous_at_d_min_and_3_d_min():
+    threat = jax.jit(path._threat)
     with jax.enable_x64(True):
         for d_min in (0.5, 2.0, 7.0):
             L = jnp.full((1,), 1.7)
-            q = lambda d: float(path._threat(L, jnp.array([d]), d_min)[0])  # noqa: E731
+            q = lambda d: float(threat(L, jnp.array([d]), d_min)[0])  # noqa: E731
             eps = 1e-9 * d_min
             assert q(d_min - eps) == pytest.approx(1.7 / 2, abs=1e-8)
             assert q(d_min + eps) == pytest.approx(1.7 / 2, abs=1e-8)
@@ -620,7 +650,7 @@ def test_threat_is_continuous_at_d_min_and_3_d_min():
             ds = np.linspace(-d_min, 4 * d_min, 501)  # the oracle, through both joins
             Ls = np.full_like(ds, 1.7)
             np.testing.assert_allclose(
-                np.asarray(path._threat(jnp.asarray(Ls), jnp.asarray(ds), d_min)),
+                np.asarray(threat(jnp.asarray(Ls), jnp.asarray(ds), d_min)),
                 path_np.threat(Ls, ds, d_min), atol=1e-12)
 
 

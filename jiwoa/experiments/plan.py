@@ -618,6 +618,13 @@ def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elaps
             rows.append([PAPER_NAMES.get(n, n), _f(r["distance_pct"], 2),
                          _f(p.get("distance_pct"), 2), _f(r["time_pct"], 2),
                          _f(p.get("time_pct"), 2), _f(r["plan_time_pct"], 2)])
+        shown = {PAPER_NAMES.get(n, n) for n in reductions}
+        for label, p in list(vs.items()) + ([("average", paper["average"])]
+                                            if "average" in paper else []):
+            if label not in shown:  # the paper's figure, for a planner this study did not run
+                rows.append([f"{label} (not run)" if label != "average" else "paper's average",
+                             "-", _f(p.get("distance_pct"), 2), "-", _f(p.get("time_pct"), 2),
+                             "-"])
         lines += [report.markdown_table(
             ["vs", "distance % (jiwoa)", "distance % (paper)", "time % (jiwoa)",
              "time % (paper)", "time per plan %"], rows), ""]

@@ -1,0 +1,242 @@
+"""Batched planners, grid A* on scenes, many tasks, and `jiwoa plan` end to end.
+
+One tiny scene and one small PathConfig keep compilation to a few programs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jiwoa.cli import main
+from jiwoa.experiments.plan import PlanConfigError, parse_plan, run_plan
+from jiwoa.uav import optimum, planning
+from jiwoa.uav.path import CostParams, PathConfig, segment_clearance
+from jiwoa.uav.scene import SceneError, parse_scene
+
+CFG = PathConfig(num_waypoints=4, num_samples=32)
+SCENE_RAW = {
+    "kind": "2d", "lower": [0.0, 0.0], "upper": [20.0, 20.0], "start": [1.0, 1.0],
+    "goal": [19.0, 19.0], "safety_radius": 0.5,
+    "obstacles": [{"shape": "circle", "center": [10.0, 10.0], "radius": 3.0},
+                  {"shape": "circle", "center": [5.0, 14.0], "radius": 2.0},
+                  {"shape": "circle", "center": [15.0, 5.0], "radius": 2.0}],
+}
+SCENE = parse_scene(SCENE_RAW)
+COST = CostParams(d_min=1.0)
+SMALL = dict(config=CFG, cost=COST, population_size=12, num_steps=15)
+
+
+@pytest.fixture(scope="module")
+def iwoa4():
+    return planning.plan("iwoa", SCENE, num_trials=4, seed=3, **SMALL)
+
+
+def test_plan_shapes_and_consistency(iwoa4):
+    r = iwoa4
+    assert r.waypoints.shape == (4, 4, 2) and r.samples.shape == (4, 32, 2)
+    assert r.curves.shape == (4, 16)
+    assert np.all(np.diff(r.curves, axis=1) <= 0)  # best-so-far never worsens
+    np.testing.assert_allclose(r.curves[:, -1], r.terms.cost, rtol=1e-5)
+    assert np.array_equal(r.success, np.asarray(r.terms.feasible) & r.found)
+    assert np.all(np.isfinite(r.terms.cost))
+    # the samples start and end at the start and goal
+    np.testing.assert_allclose(r.samples[:, 0], np.broadcast_to([1.0, 1.0], (4, 2)), atol=1e-5)
+    np.testing.assert_allclose(r.samples[:, -1], np.broadcast_to([19.0, 19.0], (4, 2)),
+                               atol=1e-5)
+    assert r.compile_s > 0 and r.run_s > 0
+
+
+def test_plan_same_seed_same_result_and_batch_independent(iwoa4):
+    again = planning.plan("iwoa", SCENE, num_trials=4, seed=3, **SMALL)
+    np.testing.assert_array_equal(again.waypoints, iwoa4.waypoints)
+    np.testing.assert_array_equal(again.terms.cost, iwoa4.terms.cost)
+    fewer = planning.plan("iwoa", SCENE, num_trials=2, seed=3, **SMALL)
+    np.testing.assert_allclose(fewer.terms.cost, iwoa4.terms.cost[:2], rtol=1e-5)
+
+
+def test_plan_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="num_trials"):
+        planning.plan("iwoa", SCENE, num_trials=0, **SMALL)
+    with pytest.raises(ValueError, match="unknown"):
+        planning.plan("nope", SCENE, num_trials=2, **SMALL)
+    with pytest.raises(ValueError, match="d_min"):
+        planning.plan("iwoa", SCENE, num_trials=2, config=CFG, cost=CostParams(d_min=-1.0))
+
+
+def test_plan_tasks_matches_single_task_plans():
+    starts = np.array([[1.0, 1.0], [1.0, 19.0]])
+    goals = np.array([[19.0, 19.0], [19.0, 1.0]])
+    res = planning.plan_tasks("woa", SCENE, starts, goals, num_trials=2, seed=5, **SMALL)
+    assert res.best.shape == (2, 2, 4)  # perpendicular frame: 1 number per 2-D waypoint
+    assert res.terms.cost.shape == (2, 2)
+    assert res.plans_per_second > 0
+    for i in range(2):
+        scene = SCENE.with_endpoints(jnp.asarray(np.append(starts[i], 0.0), jnp.float32),
+                                     jnp.asarray(np.append(goals[i], 0.0), jnp.float32))
+        single = planning.plan("woa", scene, num_trials=2, seed=5, **SMALL)
+        np.testing.assert_allclose(res.terms.cost[i], single.terms.cost, rtol=1e-4)
+
+
+def test_plan_tasks_rejects_invalid_task():
+    with pytest.raises(SceneError, match="task 1"):
+        planning.plan_tasks("woa", SCENE, [[1.0, 1.0], [10.0, 10.0]], [[19.0, 19.0]] * 2,
+                            num_trials=1, **SMALL)
+    with pytest.raises(ValueError, match="shape"):
+        planning.plan_tasks("woa", SCENE, [[1.0, 1.0, 1.0]], [[2.0, 2.0, 2.0]], num_trials=1,
+                            **SMALL)
+
+
+def test_astar_plan_finds_a_path_no_shorter_than_the_optimum():
+    r = planning.plan_astar(SCENE, config=CFG, cost=COST, cell=0.25, margin=0.2)
+    assert r.found.tolist() == [True]
+    assert r.waypoints.shape == (1, 4, 2) and r.curves.shape == (1, 1)
+    cyl = np.asarray(SCENE.cylinders)
+    opt = optimum.shortest_path_circles(cyl[:, :2], cyl[:, 4] + 0.5, [1, 1], [19, 19],
+                                        [0, 0], [20, 20])
+    assert opt.found
+    assert r.grid_length >= opt.length - 1e-6  # a feasible polyline is never shorter
+    assert r.grid_length <= 1.15 * opt.length
+    assert float(r.terms.length[0]) >= opt.length - 1e-3 or not bool(r.terms.feasible[0])
+
+
+def test_astar_no_path_is_reported_not_raised():
+    walled = dict(SCENE_RAW, obstacles=[
+        {"shape": "circle", "center": [4.0, y], "radius": 1.6} for y in np.arange(0.0, 21.0, 2.0)
+    ], start=[1.0, 10.0])
+    scene = parse_scene(walled)
+    r = planning.plan_astar(scene, config=CFG, cost=COST, cell=0.5, margin=0.0)
+    assert r.found.tolist() == [False]
+    assert not r.success.any()
+    assert np.all(np.isfinite(r.terms.cost))
+
+
+def test_occupancy_blocks_every_cell_too_close_and_frees_the_endpoints():
+    cell = 0.5
+    occ = np.asarray(planning.occupancy(SCENE, cell, jnp.float32, margin=0.3))
+    shape = planning.astar_grid_shape(SCENE, cell)
+    assert occ.shape == shape
+    xs = np.arange(shape[0]) * cell
+    ys = np.arange(shape[1]) * cell
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    cyl = np.asarray(SCENE.cylinders)
+    clear = np.min(np.hypot(X[..., None] - cyl[:, 0], Y[..., None] - cyl[:, 1]) - cyl[:, 4],
+                   axis=-1)
+    threshold = 0.5 + 0.3 + 0.5 * cell * math.sqrt(2)
+    near_end = (np.hypot(X - 1, Y - 1) <= 2 * cell * math.sqrt(2)) | (
+        np.hypot(X - 19, Y - 19) <= 2 * cell * math.sqrt(2))
+    expected = (clear < threshold) & ~(near_end & (clear >= 0.5))
+    np.testing.assert_array_equal(occ, expected)
+    assert not occ[2, 2] and not occ[38, 38]
+
+
+def test_resample_is_even_along_the_polyline():
+    cells = jnp.asarray([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [2.0, 2.0], [2.0, 2.0]])
+    way = np.asarray(planning._resample(cells, 3, jnp.asarray([0.0, 0.0]),
+                                        jnp.asarray([2.0, 2.0]), 3))
+    np.testing.assert_allclose(way, [[1.0, 0.0], [2.0, 0.0], [2.0, 1.0]], atol=1e-6)
+
+
+def test_segment_clearance_accepts_zero_length_segments():
+    pts = jnp.asarray([[10.0, 6.0, 0.0], [1.0, 1.0, 0.0]])
+    c = np.asarray(segment_clearance(pts, pts, SCENE))
+    np.testing.assert_allclose(c, [1.0, np.hypot(9.0, 9.0) - 3.0], rtol=1e-5)
+
+
+# ----------------------------------------------------------------------------------------------
+# Plan files and `jiwoa plan`
+
+PLAN = {"name": "tiny", "algorithms": ["iwoa", "pso", "astar"], "num_trials": 3,
+        "population_size": 12, "num_steps": 15, "num_waypoints": 4, "num_samples": 32,
+        "astar_cell": 0.5, "astar_margin": 0.2, "paper": "2d",
+        "cost": {"d_min": 1.0, "max_turn_deg": 60.0},
+        "tasks": {"count": 3, "num_trials": 2, "algorithm": "iwoa", "seed": 2},
+        "scene": SCENE_RAW}
+
+
+def _toml(d: dict, prefix: str = "") -> str:
+    lines, tables = [], []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            tables.append((k, v))
+        else:
+            lines.append(f"{k} = {json.dumps(v)}")
+    out = "\n".join(lines) + "\n"
+    for k, v in tables:
+        name = f"{prefix}{k}"
+        if isinstance(v, list):
+            for item in v:
+                out += f"\n[[{name}]]\n" + _toml(item, name + ".")
+        else:
+            out += f"\n[{name}]\n" + _toml(v, name + ".")
+    return out
+
+
+def test_plan_cli_end_to_end_and_resume(tmp_path):
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(_toml(PLAN))
+    out = tmp_path / "out"
+    assert main(["plan", "--config", str(cfg), "--out", str(out)]) == 0
+    data = json.loads((out / "plan.json").read_text())
+    assert set(data["algorithms"]) == {"iwoa", "pso", "astar"}
+    assert data["scene"]["kind"] == "2d" and len(data["scene"]["obstacles"]) == 3
+    t = data["algorithms"]["iwoa"]
+    assert len(t["waypoints"]) == 3 and len(t["samples"][0]) == 32
+    assert set(t["terms"]) >= {"length", "cost", "collision", "turn"}
+    assert data["optimum"]["found"] and data["optimum"]["length"] > 25.4
+    assert data["tasks"]["count"] == 3 and data["tasks"]["plans_per_second"] > 0
+    assert "distance_pct" in data["reductions_vs"]["pso"]
+    for name in ("REPORT.md", "paths.png", "convergence.png"):
+        assert (out / name).stat().st_size > 0
+    report = (out / "REPORT.md").read_text()
+    assert "IWOA" in report and "Reference optimum" in report and "9.74" in report
+    # a second run resumes from DIR/cells and gives the same numbers
+    assert main(["plan", "--config", str(cfg), "--out", str(out)]) == 0
+    again = json.loads((out / "plan.json").read_text())
+    assert again["algorithms"] == data["algorithms"]
+    assert again["summary"] == data["summary"]
+
+
+def test_plan_cli_reports_a_bad_file(tmp_path, capsys):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(_toml(dict(PLAN, algorithms=["iwoa", "nope"])))
+    assert main(["plan", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"frobnicate": 1}, "unknown key 'frobnicate'"),
+    ({"num_trials": 0}, "num_trials"),
+    ({"dtype": "float16"}, "dtype"),
+    ({"frame": "polar"}, "frame"),
+    ({"paper": "4d"}, "paper"),
+    ({"reference": "woa"}, "reference"),
+    ({"cost": {"d_min": -1.0}}, "d_min"),
+    ({"cost": {"max_pitch_deg": 95.0}}, "max_pitch"),
+    ({"cost": {"speed": 1.0}}, "speed"),
+    ({"tasks": {"count": 0}}, "tasks.count"),
+    ({"tasks": {"algorithm": "astar"}}, "tasks.algorithm"),
+    ({"scene": dict(SCENE_RAW, start=[10.0, 10.0])}, "start"),
+    ({"astar_cell": -1.0}, "astar_cell"),
+])
+def test_parse_plan_errors_name_the_key(change, match):
+    with pytest.raises(PlanConfigError, match=match):
+        parse_plan(dict(PLAN, **change), "tiny.toml")
+
+
+def test_run_plan_float64(tmp_path):
+    raw = {k: v for k, v in PLAN.items() if k != "tasks"}
+    raw.update(algorithms=["woa"], reference="woa", dtype="float64")
+    with jax.enable_x64(True):
+        run_plan(parse_plan(raw, "tiny64.toml"), tmp_path)
+    data = json.loads((tmp_path / "plan.json").read_text())
+    assert data["dtype"] == "float64"
+    assert np.isfinite(data["summary"]["woa"]["cost"]["mean"])
