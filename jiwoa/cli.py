@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="comma-separated subset of F1s..F6s (default: all six; 'none' is not "
                           "accepted, use --no-shifted)")
     rep.add_argument("--no-shifted", action="store_true", help="skip the shifted variants")
+    rep.add_argument("--no-plans", action="store_true", help="skip the path-planning studies")
+    rep.add_argument("--plan-trials", type=_positive, help="trials per path planner")
     rep.add_argument("--float32", action="store_true", help="run in float32 instead of float64")
     rep.add_argument("--seed", type=int, default=0)
 
@@ -167,6 +169,10 @@ def _reproduce(args) -> int:
         overrides["shifted"] = args.shifted
     if args.no_shifted:
         overrides["shifted"] = ()
+    if args.no_plans:
+        overrides["plans"] = ()
+    if args.plan_trials:
+        overrides["plan_trials"] = args.plan_trials
     settings = dataclasses.replace(base, **overrides)
     started = time.perf_counter()
     bar = tqdm(desc="reproduce", unit="batch", file=sys.stderr)

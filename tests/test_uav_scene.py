@@ -182,18 +182,11 @@ def test_warehouse_grid_that_does_not_fit():
         parse_scene(table("warehouse", warehouse=dict(rows=3, columns_per_row=9, spacing=4.0)))
 
 
-def test_warehouse_margin_is_used_or_rejected():
-    """Every accepted key has an effect: a warehouse 'margin' (accepted by _WAREHOUSE_KEYS)
-    must change the layout or the validation, or be rejected as an unknown key."""
+def test_warehouse_unknown_key_is_rejected():
+    """Every accepted key has an effect; an unused one ('margin') is an unknown key."""
     wh = dict(TABLES["warehouse"]["warehouse"])
-    a = parse_scene(table("warehouse", warehouse=dict(wh, margin=0.0)))
-    try:
-        b = parse_scene(table("warehouse", warehouse=dict(wh, margin=6.0)))
-    except SceneError as e:
-        assert "margin" in str(e)
-        return
-    assert not np.array_equal(np.asarray(a.cylinders), np.asarray(b.cylinders)), \
-        "warehouse key 'margin' is accepted and ignored"
+    with pytest.raises(SceneError, match="unknown key 'margin'"):
+        parse_scene(table("warehouse", warehouse=dict(wh, margin=6.0)))
 
 
 def test_float64_scene():
@@ -421,16 +414,6 @@ def test_boundary_values_are_accepted():
 
 # ----------------------------------------------------------------------------- scene_to_dict
 
-def _resolve(d):
-    """scene_to_dict's output as parse_scene input: drop the keys parse_scene does not take
-    (``ndim``, ``terrain.lipschitz``: derived numbers)."""
-    d = copy.deepcopy(d)
-    d.pop("ndim")
-    if "terrain" in d:
-        d["terrain"].pop("lipschitz")
-    return d
-
-
 @pytest.mark.parametrize("kind", KINDS)
 def test_scene_to_dict_round_trip(kind):
     t = table(kind, capacity=dict(spheres=6, cylinders=24) if kind != "2d" else
@@ -441,12 +424,12 @@ def test_scene_to_dict_round_trip(kind):
     s = parse_scene(t)
     d = scene_to_dict(s)
     assert json.loads(json.dumps(d)) == d  # plain JSON data
-    assert (d["kind"], d["ndim"], d["name"]) == (s.kind, s.ndim, s.name)
+    assert (d["kind"], d["name"]) == (s.kind, s.name)
     assert len(d["start"]) == len(d["lower"]) == s.ndim
     n_obs = int(np.sum(np.asarray(s.sphere_mask))) + int(np.sum(np.asarray(s.cylinder_mask)))
     assert len(d["obstacles"]) == n_obs
     assert {o["shape"] for o in d["obstacles"]} <= {"circle", "sphere", "cylinder"}
-    back = parse_scene(_resolve(d))
+    back = parse_scene(d)  # the output is valid input
     assert (back.kind, back.ndim, back.has_terrain, back.name) == (s.kind, s.ndim,
                                                                    s.has_terrain, s.name)
     for f in ("lower", "upper", "start", "goal", "safety_radius", "altitude"):
@@ -462,7 +445,6 @@ def test_scene_to_dict_round_trip(kind):
         np.testing.assert_allclose(back.terrain.lipschitz, s.terrain.lipschitz, rtol=1e-6)
         m = np.asarray(s.terrain.peak_mask)
         np.testing.assert_array_equal(back.terrain.peaks, np.asarray(s.terrain.peaks)[m])
-        assert d["terrain"]["lipschitz"] == pytest.approx(float(s.terrain.lipschitz))
 
 
 # ----------------------------------------------------------------------------- ground height

@@ -7,7 +7,9 @@ and writes one ``REPORT.md`` that holds every section:
 1. ``table42``: Table 4.2, seven algorithms on F1-F9 beside the paper's numbers;
 2. ``table41``: Table 4.1, IWOA's fixed / linear / adaptive inertia weights;
 3. ``shifted``: the seven algorithms on F1s-F6s (optimum moved off the centre);
-4. the P_alpha sweep (vmap over P_alpha, one call per function).
+4. the P_alpha sweep (vmap over P_alpha, one call per function);
+5. the four path-planning studies of ``configs/plan_*.toml`` (section 6), with ``jiwoa plan``'s
+   runner, each into a folder of its own.
 """
 
 from __future__ import annotations
@@ -25,12 +27,14 @@ from scipy import stats
 from jiwoa import plotting, problems, report
 from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
+from jiwoa.experiments.plan import load_plan, run_plan
 from jiwoa.experiments.study import Arm, sweep_param
 
 __all__ = ["Settings", "reproduce", "CONFIG_DIR", "EXPERIMENTS"]
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 EXPERIMENTS = ("table42", "table41", "shifted")
+PLANS = ("plan_2d", "plan_3d", "plan_terrain", "plan_warehouse")
 SWEEP_VALUES = tuple(np.round(np.linspace(0.0, 1.0, 11), 2))
 
 
@@ -45,10 +49,14 @@ class Settings:
     dtype: str | None = None
     functions: tuple[str, ...] | None = None  # subset of F1..F9 for table42 / table41
     shifted: tuple[str, ...] | None = None  # subset of F1s..F6s; () skips the experiment
+    plans: tuple[str, ...] | None = None  # subset of PLANS; () skips path planning
+    plan_trials: int | None = None  # override the plan files' num_trials
+    plan_tasks: int | None = None  # override the warehouse's number of pick tasks
 
     @classmethod
     def quick(cls, **overrides) -> "Settings":
-        return dataclasses.replace(cls(num_trials=20, sweep_trials=10), **overrides)
+        return dataclasses.replace(cls(num_trials=20, sweep_trials=10, plan_trials=10,
+                                       plan_tasks=20), **overrides)
 
 
 def _configure(name: str, settings: Settings) -> ExperimentConfig | None:
@@ -92,6 +100,22 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
         ran[name] = config
         sections.append(_demote((out / name / "REPORT.md").read_text(encoding="utf-8"), name))
 
+    plan_sections = {}
+    for name in PLANS if settings.plans is None else settings.plans:
+        study = load_plan(CONFIG_DIR / f"{name}.toml")
+        changes = {"seed": settings.seed} if settings.seed is not None else {}
+        if settings.plan_trials is not None:
+            changes["num_trials"] = settings.plan_trials
+        if settings.plan_tasks is not None and study.tasks is not None:
+            changes["tasks"] = dataclasses.replace(
+                study.tasks, count=settings.plan_tasks,
+                num_trials=min(study.tasks.num_trials, settings.plan_trials or 10))
+        study = dataclasses.replace(study, **changes)
+        run_plan(study, out / name,
+                 progress=(lambda label, n=name: progress(f"{n}: {label}")) if progress else None)
+        plan_sections[name] = (study, _demote((out / name / "REPORT.md").read_text(
+            encoding="utf-8"), name))
+
     dtype = settings.dtype or "float64"
     names = list(settings.functions or problems.PAPER_FUNCTIONS)
     num_steps = settings.num_steps or 500
@@ -116,8 +140,8 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
              "Each section is also a `jiwoa bench` run of its own, in the folder named in its "
              "title, with `results.json`, `table.csv` and figures.", "",
              "Environment: " + ", ".join(f"{k} {v}" for k, v in env.items()), "",
-             "Not yet implemented by jiwoa, so absent here rather than estimated: UAV path "
-             "planning (section 6) and the flight checks of the quadrotor model (section 5.3).",
+             "Not yet implemented by jiwoa, so absent here rather than estimated: the flight "
+             "checks of the quadrotor model (section 5.3).",
              ""]
     for name, text in zip(ran, sections):
         head, _, body = text.partition("\n")
@@ -132,12 +156,16 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
     lines += ["", f"Best mean rank here: P_alpha = {SWEEP_VALUES[int(np.argmin(mean_rank))]:.1f}; "
               "jiwoa's default is 0.7 (chosen from the 30-trial float64 sweep of "
               "benchmarks/p_alpha_sweep.py).", "", "![sweep](p_alpha_sweep.png)", ""]
+    for name, (study, text) in plan_sections.items():
+        head, _, body = text.partition("\n")
+        lines += [f"{head} (folder `{name}/`)", body, ""]
     report.atomic_write_text(out / "REPORT.md", "\n".join(lines))
     report.atomic_write_json(out / "results.json", {
         "settings": dataclasses.asdict(settings),
         "environment": env,
         "wall_seconds": elapsed,
         "experiments": {n: {"folder": n, "config": c.resolved()} for n, c in ran.items()},
+        "plans": {n: {"folder": n, "config": s.resolved()} for n, (s, _) in plan_sections.items()},
         "p_alpha_sweep": {"values": list(SWEEP_VALUES), "trials": settings.sweep_trials,
                           "median_error": sweep, "mean_rank": mean_rank},
     })

@@ -1,11 +1,14 @@
 """The path-planning objective: B-spline trajectory, cost (section 5.5), constraints (section 5.4).
 
 Decision vector (what an optimiser sees): ``num_waypoints`` ordered waypoints between the start
-and the goal, flattened: ``[num_waypoints * ndim]`` (x, y in 2-D; x, y, z in 3-D), by default
-as offsets from evenly spaced points of the straight start-goal line (``frame="line"``; see
-:func:`decode`; ``"absolute"`` takes world coordinates). The
-trajectory is the cubic B-spline through start, waypoints and goal (section 5.2), evaluated at
-``num_samples`` points by the constant matrix of :mod:`jiwoa.uav.spline`.
+and the goal, flattened. By default (``frame="perpendicular"``) waypoint i sits on the normal
+plane of the straight start-goal line at i / (n + 1) of the way and the vector holds its
+offsets there: ``[num_waypoints]`` numbers in 2-D (horizontal offset), ``[2 num_waypoints]``
+in 3-D (horizontal and vertical); ``"line"`` gives free offsets ``[num_waypoints * ndim]`` and
+``"absolute"`` world coordinates (:func:`decode`). The trajectory is the cubic B-spline through
+start, waypoints and goal (section 5.2; ``spline="interpolate"``), or the one with them as its
+control points (``"control"``: the printed formula read literally), evaluated at
+``num_samples`` points by a constant matrix of :mod:`jiwoa.uav.spline`.
 
 Everything below is computed on the polyline through those dense samples (segments
 ``t = 1 .. M-1`` between samples ``x_{t-1}`` and ``x_t``):
@@ -27,14 +30,17 @@ Everything below is computed on the polyline through those dense samples (segmen
   is zero at mid-band). 2-D scenes: F3 = 0.
 * **Constraints** (5.4): altitude band on every sample (3-D); turning angle ``beta_i`` at every
   waypoint, the angle between the horizontal projections of consecutive node segments
-  (start, waypoints, goal), ``<= max_turn`` (the printed f1/f2 is garbled; DESIGN.md section 3);
+  (start, waypoints, goal; for a control-point spline, the curve's points at the node
+  parameters), ``<= max_turn`` (the printed f1/f2 is garbled; DESIGN.md section 3; a segment
+  shorter than ``TURN_TOLERANCE`` x the box diagonal turns by 0);
   pitch ``atan2(|dz|, |dxy|)`` of every dense segment ``<= max_pitch`` (measured as the climb in
   excess, ``|dz| - tan(max_pitch) |dxy|``); every sample inside the box; no collision.
   Violations are summed as non-negative measures (lengths; turning radians scaled by the box
   diagonal / pi), reported separately and added to the cost as
   ``penalty * V' + infeasible * diagonal * [V' > 0]``, where V' measures the same constraints
-  tightened by ``margin`` (length units; angles by margin / diagonal): the optimiser aims a
-  little inside every limit, and feasibility is judged at the limit itself.
+  tightened by ``margin`` (length units; the turning limit by margin / diagonal radians, the
+  climb by margin / diagonal x segment length): the optimiser aims a little inside every limit,
+  and feasibility is judged at the limit itself.
 
 Everything is finite with finite gradients for every finite input (norms and angles of zero
 vectors are guarded); tested.
@@ -61,6 +67,7 @@ AHP_WEIGHTS = (0.3531, 0.4519, 0.1950)  # section 5.5
 ALTITUDE_FLOOR = 1e-2  # floor of F3's denominator 1 - cos(.)
 FRAMES = ("perpendicular", "line", "absolute")
 SPLINES = ("control", "interpolate")
+TURN_TOLERANCE = 1e-5  # segments shorter than this x the box diagonal turn by 0
 OFFSET = 0.5
 
 
@@ -407,7 +414,12 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
     u = poly[1:-1, :2] - poly[:-2, :2]
     v = poly[2:, :2] - poly[1:-1, :2]
     cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    beta = _safe_atan2(jnp.abs(cross), jnp.sum(u * v, axis=-1))
+    # a segment shorter than TURN_TOLERANCE x the diagonal has no direction (two coinciding
+    # points a rounding error apart): its turning angle is 0, not rounding noise
+    tol = (TURN_TOLERANCE * diag) ** 2
+    short = (jnp.sum(u * u, axis=-1) <= tol) | (jnp.sum(v * v, axis=-1) <= tol)
+    beta = jnp.where(short, 0.0, _safe_atan2(jnp.abs(jnp.where(short, 0.0, cross)),
+                                             jnp.where(short, 1.0, jnp.sum(u * v, axis=-1))))
     turn = jnp.sum(jnp.maximum(beta - p.max_turn, 0.0))
     turn_m = jnp.sum(jnp.maximum(beta - p.max_turn + m / diag, 0.0))
     if nd == 3:

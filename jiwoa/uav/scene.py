@@ -218,7 +218,7 @@ _TERRAIN_KEYS = ("a", "b", "c", "d", "e", "f", "g", "scale", "amplitude", "base"
                  "random_peaks")
 _PEAK_KEYS = ("center", "height", "spread")
 _RANDOM_PEAK_KEYS = ("count", "height", "spread", "seed")
-_WAREHOUSE_KEYS = ("rows", "columns_per_row", "spacing", "aisle", "radius", "height", "margin")
+_WAREHOUSE_KEYS = ("rows", "columns_per_row", "spacing", "aisle", "radius", "height")
 _SHAPES = {"2d": ("circle",), "3d": ("sphere", "cylinder"), "terrain": ("sphere", "cylinder"),
            "warehouse": ("cylinder", "sphere")}
 
@@ -312,6 +312,9 @@ def parse_scene(raw: Mapping, where: str = "scene", dtype: Any = np.float32) -> 
         rr = raw["random"]
         _check_keys(rr, _RANDOM_KEYS, w)
         shape = rr.get("shape", _SHAPES[kind][0])
+        if shape not in _SHAPES[kind]:
+            _fail(w, f"key 'shape' must be one of {', '.join(_SHAPES[kind])} in a {kind} "
+                     f"scene; got {shape!r}")
         count = _int(rr, "count", w, 10, low=0, high=4096)
         rad = _vector(rr, "radius", w, 2)
         if not 0 < rad[0] <= rad[1]:
@@ -371,7 +374,13 @@ def parse_scene(raw: Mapping, where: str = "scene", dtype: Any = np.float32) -> 
 
 
 def cast_scene(scene: Scene, dtype: Any) -> Scene:
-    """The scene with floating leaves as jax arrays of ``dtype`` (masks stay bool)."""
+    """The scene with floating leaves as jax arrays of ``dtype`` (masks stay bool).
+
+    float64 without JAX's 64-bit mode is a ValueError, not a silent float32 scene.
+    """
+    from jiwoa.core import resolve_dtype
+
+    dtype = resolve_dtype(dtype)
 
     def cast(leaf):
         arr = np.asarray(leaf)
@@ -493,9 +502,10 @@ def host_clearance(scene: Scene, p: np.ndarray) -> tuple[float, str]:
 
 
 def scene_to_dict(scene: Scene) -> dict:
-    """The resolved scene as plain JSON-able data (for ``plan.json``)."""
+    """The resolved scene as plain JSON-able data (for ``plan.json``): every obstacle listed
+    explicitly, so ``parse_scene(scene_to_dict(s))`` rebuilds the same scene."""
     nd = scene.ndim
-    out = {"kind": scene.kind, "name": scene.name, "ndim": nd,
+    out = {"kind": scene.kind, "name": scene.name,
            "lower": np.asarray(scene.lower, dtype=float)[:nd].tolist(),
            "upper": np.asarray(scene.upper, dtype=float)[:nd].tolist(),
            "start": np.asarray(scene.start, dtype=float)[:nd].tolist(),
@@ -518,7 +528,6 @@ def scene_to_dict(scene: Scene) -> dict:
         out["terrain"] = {
             **dict(zip("abcdefg", np.asarray(t.coef, dtype=float).tolist())),
             "scale": float(t.scale), "amplitude": float(t.amplitude), "base": float(t.base),
-            "lipschitz": float(t.lipschitz),
             "peaks": [{"center": [p[0], p[1]], "height": p[2], "spread": [p[3], p[4]]}
                       for p in np.asarray(t.peaks, dtype=float)[np.asarray(t.peak_mask)].tolist()]}
     return out

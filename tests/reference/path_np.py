@@ -173,18 +173,24 @@ def threat(seg_len, d_tb, d_min):
     return out
 
 
-def angle_between(u, v):
-    """Angle between 2-D vectors u and v (0 when either is zero)."""
+TURN_TOLERANCE = 1e-5  # relative to the box diagonal (jiwoa.uav.path.TURN_TOLERANCE)
+
+
+def angle_between(u, v, tol=0.0):
+    """Angle between 2-D vectors u and v (0 when either is no longer than ``tol``)."""
     nu, nv = math.hypot(*u), math.hypot(*v)
-    if nu == 0 or nv == 0:
+    if nu <= tol or nv <= tol:
         return 0.0
     return math.atan2(abs(u[0] * v[1] - u[1] * v[0]), u[0] * v[0] + u[1] * v[1])
 
 
 def evaluate(x, scene, params=None, num_waypoints=4, num_samples=32, frame="perpendicular",
              spline="interpolate") -> dict:
-    """Every field of ``PathTerms`` plus ``slack`` / ``slack_m``: how close the nearest single
-    constraint is to its limit / its tightened limit (to know when a bool is robust)."""
+    """Every field of ``PathTerms``, plus: ``tightened`` (each constraint measure at the limits
+    tightened by ``margin``: what the penalty sums), ``violation`` / ``violation_m`` (the two
+    sums), ``slack`` / ``slack_m`` (how close the nearest single constraint element is to its
+    limit / its tightened limit: where the booleans can be compared robustly), and the nodes,
+    samples, segment clearances and lengths."""
     sc = scene if isinstance(scene, dict) else scene_arrays(scene)
     p = dict(w_threat=AHP[0], w_length=AHP[1], w_altitude=AHP[2], d_min=2.0,
              max_turn=math.radians(60), max_pitch=math.radians(45), penalty=100.0,
@@ -226,7 +232,7 @@ def evaluate(x, scene, params=None, num_waypoints=4, num_samples=32, frame="perp
 
     poly = turn_points(nodes, spline)
     beta = np.array([angle_between(poly[i, :2] - poly[i - 1, :2],
-                                   poly[i + 1, :2] - poly[i, :2])
+                                   poly[i + 1, :2] - poly[i, :2], TURN_TOLERANCE * diag)
                      for i in range(1, len(poly) - 1)])
     turn = float(np.sum(np.maximum(beta - p["max_turn"], 0.0)))
     turn_m = float(np.sum(np.maximum(beta - p["max_turn"] + m / diag, 0.0)))
@@ -245,7 +251,8 @@ def evaluate(x, scene, params=None, num_waypoints=4, num_samples=32, frame="perp
             gl.append(h1 - pts[:, 2] - mm)
         climb = np.abs(dz) - math.tan(p["max_pitch"]) * horiz
         pitch = float(np.sum(np.maximum(climb, 0.0)))
-        # the margin tightens the climb by (margin / diagonal) per unit of segment length
+        # the margin tightens the climb by (margin / diagonal) per unit of segment length (the
+        # module docstring says only "angles by margin / diagonal"; this reading is the code's)
         pitch_m = float(np.sum(np.maximum(climb + m / diag * seg_len, 0.0)))
         gaps.append(-climb)
         gaps_m.append(-climb - m / diag * seg_len)
@@ -267,4 +274,6 @@ def evaluate(x, scene, params=None, num_waypoints=4, num_samples=32, frame="perp
                 slack=float(np.min(np.abs(np.concatenate(gaps)))),
                 slack_m=float(np.min(np.abs(np.concatenate(gaps_m)))),
                 violation=violation, violation_m=violation_m,
+                tightened=dict(collision=collision_m, band=band_m, bounds=bounds_m, turn=turn_m,
+                               pitch=pitch_m),
                 nodes=nodes, samples=pts, clearance=clear, seg_len=seg_len)
