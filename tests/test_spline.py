@@ -68,3 +68,21 @@ def test_bad_sizes():
     with pytest.raises(ValueError, match="num_samples must be an integer >= 2"):
         spline.interpolation_matrix(5, 1)
     assert not spline.interpolation_matrix(5, 10).flags.writeable
+
+
+@pytest.mark.parametrize("n", [4, 6, 10])
+def test_control_matrix_is_the_clamped_design_matrix(n):
+    """Waypoints as control points (section 5.2's formula read literally): scipy's design matrix,
+    rows summing to 1, the curve starting and ending at the first and last point."""
+    u = np.linspace(0.0, 1.0, 33)
+    N = spline.control_matrix(n, 33)
+    ref = BSpline.design_matrix(u, spline.clamped_knots(n), 3).toarray()
+    np.testing.assert_allclose(N, ref, atol=1e-12)
+    np.testing.assert_allclose(N.sum(axis=1), 1.0, atol=1e-12)
+    pts = np.random.default_rng(n).normal(size=(n, 3))
+    curve = N @ pts
+    np.testing.assert_allclose(curve[0], pts[0], atol=1e-12)
+    np.testing.assert_allclose(curve[-1], pts[-1], atol=1e-12)
+    assert np.all(N >= -1e-15)  # convex combinations: the curve stays in the hull
+    with pytest.raises(ValueError, match="num_points"):
+        spline.control_matrix(3, 10)

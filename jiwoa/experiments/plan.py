@@ -634,7 +634,7 @@ def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elaps
         lines += ["## Many tasks at once", "",
                   f"{tasks['count']} random pick tasks (start, goal) x {tasks['num_trials']} "
                   f"trials of {PAPER_NAMES.get(tasks['algorithm'], tasks['algorithm'])} in ONE "
-                  f"compiled call (vmap over tasks of vmap over trials): "
+                  f"compiled call (the (task, trial) pairs vmapped in chunks of {planning.TASK_CHUNK}): "
                   f"**{tasks['plans_per_second']:.1f} plans per second** "
                   f"({tasks['run_s']:.2f} s after {tasks['compile_s']:.2f} s of compilation); "
                   f"{100 * tasks['success_rate']:.0f}% of the plans feasible, "

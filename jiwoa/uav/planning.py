@@ -313,7 +313,7 @@ class TasksResult(NamedTuple):
 
 
 def _tasks_program(optimizer, keys, problem, params, config, starts, goals):
-    """Tasks x trials as ONE flat vmap over (task, trial) pairs (faster on XLA's CPU than a
+    """Tasks x trials as ONE program over the (task, trial) pairs (faster on XLA's CPU than a
     vmap of vmaps); trial j of every task uses trial key j."""
     num_tasks, num_trials = starts.shape[0], keys.shape[0]
     flat_keys = jnp.tile(keys, (num_tasks,) + (1,) * (keys.ndim - 1))
@@ -327,12 +327,17 @@ def _tasks_program(optimizer, keys, problem, params, config, starts, goals):
         return state.best_position, evaluate(state.best_position, scene, problem.data.params,
                                              config)
 
-    best, terms = jax.vmap(one)(flat_keys, flat_starts, flat_goals)
+    # chunks of TASK_CHUNK (task, trial) pairs: vmapped inside a chunk, one chunk after the
+    # other, so the working set of a population step stays in cache (a flat vmap over 1000
+    # pairs ran at half the plans per second of a 50-plan batch on this CPU)
+    best, terms = jax.lax.map(lambda args: one(*args), (flat_keys, flat_starts, flat_goals),
+                              batch_size=min(TASK_CHUNK, num_tasks * num_trials))
     shape = (num_tasks, num_trials)
     return jax.tree_util.tree_map(lambda v: v.reshape(shape + v.shape[1:]), (best, terms))
 
 
 _tasks_jit = jax.jit(_tasks_program, static_argnums=(0, 4))
+TASK_CHUNK = 50
 
 
 def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfig = PathConfig(),
