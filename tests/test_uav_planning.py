@@ -204,6 +204,18 @@ def test_plan_cli_end_to_end_and_resume(tmp_path):
     assert again["summary"] == data["summary"]
 
 
+@pytest.mark.parametrize("name", ["plan_2d", "plan_3d", "plan_terrain", "plan_warehouse"])
+def test_shipped_plan_files_are_valid(name):
+    from jiwoa.experiments.plan import load_plan
+    from jiwoa.experiments.reproduce import CONFIG_DIR
+    study = load_plan(CONFIG_DIR / f"{name}.toml")
+    assert study.num_trials == 50 and study.num_waypoints == 8 and study.num_samples >= 128
+    assert {"iwoa", "woa", "iabc", "iga", "pso", "astar"} <= set(study.algorithms)
+    scene = parse_scene(study.scene_raw)
+    if name == "plan_warehouse":
+        assert int(scene.cylinder_mask.sum()) == 40 and study.tasks.count == 100
+
+
 def test_plan_cli_reports_a_bad_file(tmp_path, capsys):
     cfg = tmp_path / "bad.toml"
     cfg.write_text(_toml(dict(PLAN, algorithms=["iwoa", "nope"])))
