@@ -38,7 +38,8 @@ def test_reproduce_quick_subset_writes_a_real_report(tmp_path):
     (["reproduce", "--functions", "F10"], "unknown function 'F10'"),
     (["reproduce", "--trials", "0"], "positive integer"),
     (["bench"], "the following arguments are required: --config, --out"),
-    (["plan"], "invalid choice"),
+    (["plan"], "the following arguments are required: --config, --out"),
+    (["frobnicate"], "invalid choice"),
 ])
 def test_cli_rejects_bad_arguments(args, match):
     proc = subprocess.run([sys.executable, "-m", "jiwoa.cli", *args], capture_output=True,
