@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = ["convergence_figure", "sweep_figure", "box_figure", "paths_figure", "paths3d_figure",
-           "cost_curves_figure"]
+           "cost_curves_figure", "flight_figure"]
 
 
 def _grid(n: int):
@@ -249,5 +249,47 @@ def cost_curves_figure(path: str | Path, curves: Mapping[str, np.ndarray], title
     ax.legend(fontsize=8)
     if title:
         ax.set_title(title)
+    fig.tight_layout()
+    return _save_atomic(fig, path)
+
+
+def flight_figure(path: str | Path, scene, planned: np.ndarray, flown: np.ndarray,
+                  time: np.ndarray, euler: np.ndarray, rotor_command: np.ndarray,
+                  title: str = "") -> Path:
+    """Flown vs planned path (top view, and altitude over time), attitude angles and rotor
+    commands over time (scene coordinates for the paths; radians shown in degrees)."""
+    planned = np.asarray(planned, dtype=np.float64)
+    flown = np.asarray(flown, dtype=np.float64)
+    time = np.asarray(time, dtype=np.float64)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    ax = axes[0, 0]
+    _draw_scene_top(ax, scene)
+    ax.plot(planned[:, 0], planned[:, 1], "k--", lw=1.0, label="reference")
+    ax.plot(flown[:, 0], flown[:, 1], lw=1.4, color="tab:blue", label="flown")
+    ax.legend(fontsize=7)
+    ax = axes[0, 1]
+    ax.plot(time, planned[:, 2], "k--", lw=1.0, label="reference altitude")
+    ax.plot(time, flown[:, 2], lw=1.2, label="flown altitude")
+    err = np.linalg.norm(flown - planned, axis=1)
+    ax.plot(time, err, lw=1.0, color="tab:red", label="tracking error (m)")
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+    ax = axes[1, 0]
+    for k, label in enumerate(("roll", "pitch", "yaw")):
+        ax.plot(time, np.degrees(np.asarray(euler)[:, k]), lw=1.0, label=label)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("deg")
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+    ax = axes[1, 1]
+    for k in range(np.asarray(rotor_command).shape[1]):
+        ax.plot(time, np.asarray(rotor_command)[:, k], lw=0.8, label=f"rotor {k + 1}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("rotor speed command (rad/s)")
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     return _save_atomic(fig, path)

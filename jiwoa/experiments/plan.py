@@ -87,6 +87,25 @@ class TaskSettings:
 
 
 @dataclasses.dataclass(frozen=True)
+class FlightStudy:
+    """``[flight]``: fly every planned path with the cascaded-PID quadrotor (section 5.3)."""
+
+    vehicle: str = "outdoor"
+    speed: float = 5.0
+    accel: float = 3.0
+    rate_hz: float = 500.0
+    goal_tolerance: float = 0.5
+    altitude: float = 1.0
+    payloads: tuple = (0.0, 0.25, 0.5, 0.75, 1.0)   # kg, swept on the reference's best path
+
+    def settings(self):
+        from jiwoa.dynamics.feasibility import FlightSettings
+        return FlightSettings(vehicle=self.vehicle, speed=self.speed, accel=self.accel,
+                              dt=1.0 / self.rate_hz, goal_tolerance=self.goal_tolerance,
+                              altitude=self.altitude)
+
+
+@dataclasses.dataclass(frozen=True)
 class PlanStudy:
     name: str
     scene_raw: dict
@@ -108,6 +127,7 @@ class PlanStudy:
     optimum: bool = True
     cost: tuple = ()
     tasks: TaskSettings | None = None
+    flight: FlightStudy | None = None
     source: str = ""
 
     @property
@@ -124,8 +144,13 @@ class PlanStudy:
         d["cost"] = self.cost_params._asdict()
         return d
 
-    def fingerprint(self) -> str:
-        blob = json.dumps(self.resolved(), sort_keys=True, default=str).encode()
+    def fingerprint(self, planning_only: bool = False) -> str:
+        """Hash of the resolved study; ``planning_only``: without the flight settings (the
+        planners' cached cells stay valid when only ``[flight]`` changes)."""
+        d = self.resolved()
+        if planning_only:
+            d.pop("flight", None)
+        blob = json.dumps(d, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
@@ -133,7 +158,8 @@ _TYPES = {"name": str, "description": str, "paper": str, "reference": str, "num_
           "population_size": int, "num_steps": int, "seed": int, "dtype": str,
           "num_waypoints": int, "num_samples": int, "frame": str, "astar_cell": float,
           "astar_margin": float, "optimum": bool, "spline": str}
-_KEYS = tuple(_TYPES) + ("algorithms", "cost", "tasks", "scene")
+_KEYS = tuple(_TYPES) + ("algorithms", "cost", "tasks", "flight", "scene")
+_FLIGHT_KEYS = ("vehicle", "speed", "accel", "rate_hz", "goal_tolerance", "altitude", "payloads")
 _COST_KEYS = ("w_threat", "w_length", "w_altitude", "d_min", "max_turn_deg", "max_pitch_deg",
               "penalty", "infeasible", "margin")
 _TASK_KEYS = ("count", "num_trials", "algorithm", "seed")
@@ -250,6 +276,28 @@ def parse_plan(raw: dict, where: str = "<plan>") -> PlanStudy:
             raise PlanConfigError(f"{where}: key 'tasks.algorithm' must be a population "
                                   f"algorithm; got {ts.algorithm!r}")
         values["tasks"] = ts
+    if "flight" in raw:
+        fl = raw["flight"]
+        if not isinstance(fl, dict):
+            raise PlanConfigError(f"{where}: key 'flight' must be a table")
+        for key, value in fl.items():
+            if key not in _FLIGHT_KEYS:
+                raise PlanConfigError(f"{where}: unknown key {key!r} in [flight]; accepted: "
+                                      f"{', '.join(_FLIGHT_KEYS)}")
+            if key == "payloads":
+                if (not isinstance(value, list) or not value
+                        or not all(_ok(v, float) and v >= 0 for v in value)):
+                    raise PlanConfigError(f"{where}: key 'flight.payloads' must be a non-empty "
+                                          "list of masses >= 0 (kg)")
+            elif key != "vehicle" and not _ok(value, float):
+                raise PlanConfigError(f"{where}: key 'flight.{key}' must be a finite number")
+        fs = FlightStudy(**{k: (tuple(float(x) for x in v) if k == "payloads" else
+                                (v if k == "vehicle" else float(v))) for k, v in fl.items()})
+        try:
+            fs.settings()
+        except ValueError as err:
+            raise PlanConfigError(f"{where}: [flight]: {err}") from None
+        values["flight"] = fs
     study = PlanStudy(scene_raw=raw["scene"], source=where, **values)
     try:
         parse_scene(study.scene_raw, f"{where}: [scene]")
@@ -337,7 +385,7 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
     with jax.enable_x64(study.dtype == "float64"):
         scene = parse_scene(study.scene_raw, f"{study.source}: [scene]",
                             dtype=np.float64 if study.dtype == "float64" else np.float32)
-        fp = study.fingerprint()
+        fp = study.fingerprint(planning_only=True)
         results: dict[str, planning.PlanResult] = {}
         for name in study.algorithms:
             path = _cell_file(out, name)
@@ -372,8 +420,92 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
         tasks = None
         if study.tasks is not None:
             tasks = _run_tasks(study, scene, out, fp, force, progress)
+        flights = None
+        if study.flight is not None:
+            flights = _run_flights(study, scene, results, out, study.fingerprint(), force,
+                                   progress)
     elapsed = time.perf_counter() - started
-    return _write_outputs(study, scene, results, opt, tasks, out, elapsed)
+    return _write_outputs(study, scene, results, opt, tasks, out, elapsed, flights)
+
+
+_REPORT_FIELDS = ("max_error", "rms_error", "max_tilt", "saturated_fraction", "min_clearance",
+                  "collision", "crashed", "reached", "flight_time", "energy", "planned_time")
+
+
+def _run_flights(study, scene, results, out, fp, force, progress):
+    """Fly every trial's path of every planner (one compiled call per planner), and IWOA's
+    best path under each payload; cached in ``DIR/cells/_flights.npz``."""
+    from jiwoa.dynamics import feasibility
+    path = out / "cells" / "_flights.npz"
+    if not force and path.exists():
+        try:
+            with np.load(path) as z:
+                if str(z["fingerprint"]) == fp:
+                    return {k: z[k] for k in z.files if k != "fingerprint"}
+        except (OSError, ValueError, KeyError):
+            pass
+    settings = study.flight.settings()
+    all_samples = np.concatenate([r.samples for r in results.values()])
+    steps = feasibility.horizon(all_samples, settings)
+    data = {"num_steps": np.array(steps)}
+    for name, res in results.items():
+        if progress:
+            progress(f"flying {name}'s {res.num_trials} paths")
+        t0 = time.perf_counter()
+        rep = jax.block_until_ready(feasibility.fly_batch(res.samples, scene, settings=settings,
+                                                          num_steps=steps))
+        data[f"{name}/seconds"] = np.array(time.perf_counter() - t0)
+        for k in _REPORT_FIELDS:
+            data[f"{name}/{k}"] = np.asarray(getattr(rep, k))
+    ref = study.reference if study.reference in results else next(iter(results))
+    best = _best_trial(results[ref])
+    if best is not None:
+        if progress:
+            progress(f"payload sweep on {ref}'s best path")
+        flight, reference, _ = feasibility.fly(results[ref].samples[best], scene,
+                                               settings=settings, num_steps=steps)
+        data["best/time"] = np.asarray(flight.time)
+        data["best/flown"] = np.asarray(flight.position)
+        data["best/planned"] = np.asarray(reference.position)
+        data["best/euler"] = np.asarray(flight.euler)
+        data["best/rotor_command"] = np.asarray(flight.rotor_command)
+        sweep = feasibility.payload_sweep(results[ref].samples[best], scene,
+                                          list(study.flight.payloads), settings=settings,
+                                          num_steps=steps)
+        data["payload/mass"] = np.asarray(study.flight.payloads)
+        for k in _REPORT_FIELDS:
+            data[f"payload/{k}"] = np.asarray(getattr(sweep, k))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+    os.close(fd)
+    try:
+        np.savez(tmp, fingerprint=np.array(fp), **data)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return data
+
+
+def _flight_summary(flights, name, success):
+    g = {k: np.asarray(flights[f"{name}/{k}"]) for k in _REPORT_FIELDS}
+    ok = g["reached"] & ~g["crashed"] & ~g["collision"]
+    both = ok & success
+    def mean(v, mask):
+        return float(np.mean(v[mask])) if mask.any() else None
+    return {"flyable_rate": float(ok.mean()),
+            "flyable_of_feasible": float(both.sum() / max(success.sum(), 1)),
+            "crash_rate": float(g["crashed"].mean()),
+            "collision_rate": float(g["collision"].mean()),
+            "flight_time_mean": mean(g["flight_time"], ok),
+            "planned_time_mean": mean(g["planned_time"], ok),
+            "max_error_median": float(np.median(g["max_error"])),
+            "rms_error_median": float(np.median(g["rms_error"])),
+            "max_tilt_deg": float(np.degrees(np.max(g["max_tilt"]))),
+            "saturated_fraction_mean": float(np.mean(g["saturated_fraction"])),
+            "min_clearance": float(np.min(g["min_clearance"])),
+            "energy_mean": mean(g["energy"], ok),
+            "seconds": float(flights[f"{name}/seconds"])}
 
 
 def _run_tasks(study, scene, out, fp, force, progress):
@@ -464,10 +596,14 @@ def _best_trial(res: planning.PlanResult) -> int | None:
     return int(np.argmin(cost))
 
 
-def _write_outputs(study, scene, results, opt, tasks, out: Path, elapsed: float) -> Path:
+def _write_outputs(study, scene, results, opt, tasks, out: Path, elapsed: float,
+                   flights=None) -> Path:
     from jiwoa import plotting
 
     summaries = {n: summarise(r, study.num_steps) for n, r in results.items()}
+    if flights is not None:
+        for n, r in results.items():
+            summaries[n]["flight"] = _flight_summary(flights, n, r.success)
     ref = study.reference
     reductions = {n: _reduction(summaries[ref], s) for n, s in summaries.items()
                   if ref in summaries and n != ref}
@@ -495,6 +631,17 @@ def _write_outputs(study, scene, results, opt, tasks, out: Path, elapsed: float)
                                              if k not in ("starts", "goals", "fingerprint")},
         "algorithms": {n: _trials_json(r) for n, r in results.items()},
     }
+    if flights is not None:
+        data["flight"] = {
+            "settings": dataclasses.asdict(study.flight),
+            "num_steps": int(flights["num_steps"]),
+            "trials": {n: {k: np.asarray(flights[f"{n}/{k}"]).tolist() for k in _REPORT_FIELDS}
+                       for n in results},
+            "payload": None if "payload/mass" not in flights else
+            {k: np.asarray(flights[f"payload/{k}"]).tolist() for k in ("mass",) + _REPORT_FIELDS},
+        }
+        for n in results:
+            data["algorithms"][n]["flight"] = data["flight"]["trials"][n]
     report.atomic_write_json(out / "plan.json", data)
     best = {n: (r.samples[i] if (i := _best_trial(r)) is not None else None)
             for n, r in results.items()}
@@ -504,8 +651,16 @@ def _write_outputs(study, scene, results, opt, tasks, out: Path, elapsed: float)
         plotting.paths3d_figure(out / "paths3d.png", scene, best, title=study.name)
     curves = {n: r.curves for n, r in results.items() if r.curves.shape[1] > 1}
     plotting.cost_curves_figure(out / "convergence.png", curves, title=study.name)
+    if flights is not None and "best/flown" in flights:
+        from jiwoa.dynamics.reference import ned_to_scene
+        plotting.flight_figure(out / "flight.png", scene,
+                               ned_to_scene(flights["best/planned"]),
+                               ned_to_scene(flights["best/flown"]), flights["best/time"],
+                               flights["best/euler"], flights["best/rotor_command"],
+                               title=f"{study.name}: {study.reference}'s best path, flown")
     report.atomic_write_text(out / "REPORT.md", _markdown(study, scene, summaries, reductions,
-                                                           paper, opt, tasks, env, elapsed))
+                                                           paper, opt, tasks, env, elapsed,
+                                                           flights))
     return out / "REPORT.md"
 
 
@@ -534,7 +689,8 @@ def _f(v, digits=3):
     return report.fmt(v, digits)
 
 
-def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elapsed) -> str:
+def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elapsed,
+              flights=None) -> str:
     nd = scene.ndim
     ncyl = int(np.sum(scene.cylinder_mask))
     nsph = int(np.sum(scene.sphere_mask))
@@ -640,6 +796,49 @@ def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elaps
                   f"{100 * tasks['success_rate']:.0f}% of the plans feasible, "
                   f"{100 * tasks['tasks_solved']:.0f}% of the tasks with at least one feasible "
                   "plan.", ""]
+    if flights is not None:
+        fs = study.flight
+        lines += ["## Flight check (section 5.3)", "",
+                  f"Every planned path of every planner flown by the `{fs.vehicle}` quadrotor "
+                  f"with the cascaded PID at {fs.rate_hz:.0f} Hz ({int(flights['num_steps'])} "
+                  f"steps), along a reference at {fs.speed} m/s and {fs.accel} m/s^2 "
+                  "(trapezoidal speed profile by arc length). Flyable = reached the goal within "
+                  f"{fs.goal_tolerance} m, no crash, flown clearance >= safety radius. "
+                  "Flight time to the goal over flyable flights (the paper's minimal-flight-"
+                  "time objective); clearance of the FLOWN path.", ""]
+        header = ["algorithm", "flyable", "flyable (of feasible plans)", "crash",
+                  "flight time (s)",
+                  "planned (s)", "max error (m, median)", "max tilt (deg)", "saturated",
+                  "min clearance (m)", "energy (J)", "s (all flights)"]
+        rows = []
+        for n, s in summaries.items():
+            f = s["flight"]
+            rows.append([PAPER_NAMES.get(n, n), f"{100 * f['flyable_rate']:.0f}%",
+                         f"{100 * f['flyable_of_feasible']:.0f}%",
+                         f"{100 * f['crash_rate']:.0f}%", _f(f["flight_time_mean"], 2),
+                         _f(f["planned_time_mean"], 2), _f(f["max_error_median"], 3),
+                         _f(f["max_tilt_deg"], 1), f"{100 * f['saturated_fraction_mean']:.1f}%",
+                         _f(f["min_clearance"], 3), _f(f["energy_mean"], 1),
+                         _f(f["seconds"], 2)])
+        lines += [report.markdown_table(header, rows), ""]
+        if "payload/mass" in flights:
+            ref = PAPER_NAMES.get(study.reference, study.reference)
+            lines += [f"Payload sweep on {ref}'s best path (one vmap over the masses; the "
+                      "controller knows the loaded mass):", ""]
+            rows = []
+            for i, m in enumerate(np.asarray(flights["payload/mass"])):
+                ok = (flights["payload/reached"][i] and not flights["payload/crashed"][i]
+                      and not flights["payload/collision"][i])
+                rows.append([f"{m:g}", "yes" if ok else "no",
+                             _f(float(flights["payload/flight_time"][i]), 2),
+                             _f(float(flights["payload/max_error"][i]), 3),
+                             _f(float(np.degrees(flights["payload/max_tilt"][i])), 1),
+                             f"{100 * float(flights['payload/saturated_fraction'][i]):.1f}%",
+                             _f(float(flights["payload/energy"][i]), 1)])
+            lines += [report.markdown_table(["payload (kg)", "flyable", "flight time (s)",
+                                             "max error (m)", "max tilt (deg)", "saturated",
+                                             "energy (J)"], rows), "",
+                      "![flight](flight.png)", ""]
     lines += ["## Figures", "", "![paths](paths.png)", ""]
     if nd == 3:
         lines += ["![paths 3-D](paths3d.png)", ""]

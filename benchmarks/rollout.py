@@ -1,0 +1,105 @@
+"""Speed of batched closed-loop quadrotor rollouts (section 5.3) and of their gradient.
+
+    python benchmarks/rollout.py [--rollouts 50] [--seconds 20] [--rate 500] [--repeats 5]
+                                 [--vehicle crazyflie|outdoor] [--dtype float32|float64]
+                                 [--unroll 1]
+
+``--rollouts`` rollouts of ``--seconds`` s at ``--rate`` Hz (default 50 x 10,000 steps),
+``vmap``-ed, each along its own figure eight (sizes 3 to 5 m, periods 12 to 9 s: top speeds
+of about 2.2 to 4.9 m/s, starting at rest; ``jiwoa.dynamics.figure_eight_reference``). For
+``checkpoint`` off and on:
+
+* forward: the full :class:`jiwoa.dynamics.Flight` of every rollout;
+* loss: the mean RMS tracking error (forward only, what the gradient differentiates);
+* gradient: ``jax.grad`` of that loss with respect to every field of the Gains.
+
+Each is compiled ahead of time (compile seconds printed apart), run once to warm up, then
+timed ``--repeats`` times with ``block_until_ready``; the median is printed. Targets (issue):
+forward < 2 s, gradient < 5x the forward. The last line compares the two gradients.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jiwoa import dynamics as dyn
+from jiwoa import report
+
+
+def references(num_rollouts: int, num_steps: int, dt: float, dtype):
+    sizes = np.linspace(3.0, 5.0, num_rollouts)
+    periods = np.linspace(9.0, 12.0, num_rollouts)[::-1]
+    refs = [dyn.figure_eight_reference((0.0, 0.0, -2.0), float(s), float(p), num_steps, dt,
+                                       dtype=dtype) for s, p in zip(sizes, periods)]
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *refs)
+
+
+def timed(fn, args, repeats):
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - start
+    out = jax.block_until_ready(compiled(*args))  # warm-up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - start)
+    return compile_s, float(np.median(times)), out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rollouts", type=int, default=50)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--rate", type=float, default=500.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--vehicle", default="crazyflie", choices=("crazyflie", "outdoor"))
+    ap.add_argument("--dtype", default="float32", choices=("float32", "float64"))
+    ap.add_argument("--unroll", type=int, default=1)
+    args = ap.parse_args()
+    env = report.environment()
+    print(f"jax {env['jax']}, jaxlib {env['jaxlib']}, {env['device']}, dtype {args.dtype}, "
+          f"platform {env['platform']}")
+    with jax.enable_x64(args.dtype == "float64"):
+        dt = 1.0 / args.rate
+        num_steps = int(round(args.seconds * args.rate))
+        dtype = jnp.dtype(args.dtype)
+        vehicle = getattr(dyn, args.vehicle)()
+        gains = dyn.Gains()
+        refs = references(args.rollouts, num_steps, dt, dtype)
+        print(f"{args.rollouts} rollouts x {num_steps} steps ({args.seconds:g} s at "
+              f"{args.rate:g} Hz), {args.vehicle}, unroll {args.unroll}")
+        grads = []
+        for checkpoint in (False, True):
+            def fly(gains, refs):
+                return jax.vmap(lambda r: dyn.rollout(
+                    vehicle, gains, r, dt=dt, checkpoint=checkpoint, unroll=args.unroll))(refs)
+
+            def loss(gains, refs):
+                flights = fly(gains, refs)
+                errors = jax.vmap(dyn.tracking_error)(flights, refs)
+                return jnp.mean(errors.rms)
+
+            c_f, t_f, flights = timed(fly, (gains, refs), args.repeats)
+            c_l, t_l, value = timed(loss, (gains, refs), args.repeats)
+            c_g, t_g, grad = timed(jax.grad(loss), (gains, refs), args.repeats)
+            finite = all(bool(jnp.isfinite(g)) for g in grad)
+            grads.append(np.asarray(grad, dtype=np.float64))
+            print(f"checkpoint={checkpoint!s:5}  forward {t_f:6.3f} s (compile {c_f:5.1f} s)  "
+                  f"loss {t_l:6.3f} s (compile {c_l:5.1f} s)  gradient {t_g:6.3f} s "
+                  f"(compile {c_g:5.1f} s)  gradient / forward {t_g / t_f:4.1f}x  "
+                  f"mean RMS {float(value):.3f} m  grad finite {finite}  "
+                  f"max tilt {np.degrees(float(flights.tilt.max())):.1f} deg")
+        a, b = grads
+        print(f"checkpoint on vs off: max |difference| of the gradients "
+              f"{np.max(np.abs(a - b)):.2e} (largest component {np.max(np.abs(a)):.2e}); "
+              f"loss / forward time: the loss skips writing the traces")
+
+
+if __name__ == "__main__":
+    main()

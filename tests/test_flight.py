@@ -1,0 +1,116 @@
+"""Flying planned paths (jiwoa.dynamics.feasibility) and optax tuning (jiwoa.dynamics.tuning).
+
+Short paths and horizons keep the compiled rollouts small.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jiwoa.dynamics import Gains, feasibility, outdoor, tuning
+from jiwoa.dynamics.rollout import figure_eight_reference
+from jiwoa.experiments.plan import PlanConfigError, parse_plan
+from jiwoa.uav.path import CostParams, PathConfig, encode
+from jiwoa.uav.scene import parse_scene
+
+SCENE = parse_scene({"kind": "2d", "lower": [0.0, 0.0], "upper": [20.0, 12.0],
+                     "start": [1.0, 6.0], "goal": [13.0, 6.0], "safety_radius": 0.3,
+                     "obstacles": [{"shape": "circle", "center": [7.0, 1.0], "radius": 1.0},
+                                   {"shape": "circle", "center": [16.0, 6.0], "radius": 0.5}]})
+SETTINGS = feasibility.FlightSettings(speed=4.0, accel=3.0, dt=1.0 / 250.0, settle_s=2.0)
+STEPS = 1500
+LINE = np.stack([np.linspace(1.0, 13.0, 32), np.full(32, 6.0)], axis=1).astype(np.float32)
+THROUGH = np.stack([np.linspace(1.0, 13.0, 32), 6.0 - 5.0 * np.sin(np.linspace(0, np.pi, 32))],
+                   axis=1).astype(np.float32)  # dips through the circle at (7, 1)
+
+
+@pytest.fixture(scope="module")
+def batch():
+    return feasibility.fly_batch(np.stack([LINE, THROUGH]), SCENE, settings=SETTINGS,
+                                 num_steps=STEPS)
+
+
+def test_a_clear_path_is_flown_to_the_goal(batch):
+    rep = jax.tree_util.tree_map(lambda v: np.asarray(v)[0], batch)
+    assert rep.reached and not rep.crashed and not rep.collision
+    assert bool(feasibility.FlightReport(*rep).feasible)
+    assert rep.max_error < 0.5 and rep.max_tilt < np.radians(45.0)
+    # flight time within a second of the planned trapezoid (12 m at 4 m/s, 3 m/s^2)
+    assert abs(rep.flight_time - rep.planned_time) < 1.0
+    assert rep.planned_time == pytest.approx(12.0 / 4.0 + 4.0 / 3.0, rel=1e-3)
+    assert rep.energy > 0 and np.isfinite(rep.energy)
+
+
+def test_a_path_through_an_obstacle_is_flagged(batch):
+    rep = jax.tree_util.tree_map(lambda v: np.asarray(v)[1], batch)
+    assert rep.collision and rep.min_clearance < 0.3
+    assert not bool(feasibility.FlightReport(*rep).feasible)
+
+
+def test_batch_equals_single_flights(batch):
+    for i, path in enumerate((LINE, THROUGH)):
+        _, _, rep = feasibility.fly(path, SCENE, settings=SETTINGS, num_steps=STEPS)
+        for k in ("max_error", "min_clearance", "flight_time"):
+            np.testing.assert_allclose(np.asarray(getattr(rep, k)),
+                                       np.asarray(getattr(batch, k))[i], rtol=1e-4, atol=1e-5)
+
+
+def test_payload_sweep_reports_an_unliftable_payload_without_nan():
+    heavy = float(outdoor().mass) * 1.5  # beyond the rotors' thrust
+    rep = feasibility.payload_sweep(LINE, SCENE, [0.0, heavy], settings=SETTINGS,
+                                    num_steps=STEPS)
+    ok = np.asarray(rep.feasible)
+    assert ok[0] and not ok[1]
+    for k in rep._fields:
+        assert np.all(np.isfinite(np.asarray(getattr(rep, k), dtype=np.float64)))
+    with pytest.raises(ValueError, match="payloads"):
+        feasibility.payload_sweep(LINE, SCENE, [-1.0], settings=SETTINGS, num_steps=STEPS)
+
+
+def test_settings_and_samples_are_validated():
+    with pytest.raises(ValueError, match="dt"):
+        feasibility.FlightSettings(dt=0.01)
+    with pytest.raises(ValueError, match="vehicle"):
+        feasibility.FlightSettings(vehicle="blimp")
+    with pytest.raises(ValueError, match="samples"):
+        feasibility.fly(np.zeros((5, 3)), SCENE, settings=SETTINGS, num_steps=10)
+
+
+def test_gain_tuning_lowers_the_training_error():
+    dt = 1.0 / 250.0
+    refs = [figure_eight_reference(jnp.zeros(3), s, p, 750, dt) for s, p in ((3.0, 5.0),
+                                                                              (4.0, 6.0))]
+    stack = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *refs)
+    before = tuning.mean_rms_error(outdoor(), Gains(), stack, dt)
+    gains, history = tuning.tune_gains(outdoor(), stack, dt=dt, steps=4, learning_rate=0.1)
+    after = tuning.mean_rms_error(outdoor(), gains, stack, dt)
+    assert np.all(np.isfinite(history)) and after < before
+    assert all(float(getattr(gains, f)) > 0 for f in tuning.TUNED_FIELDS)
+    with pytest.raises(ValueError, match="unknown gain"):
+        tuning.tune_gains(outdoor(), stack, dt=dt, fields=("nope",))
+
+
+def test_polish_path_returns_finite_scores():
+    config = PathConfig(num_waypoints=4, num_samples=32)
+    way = np.stack([np.linspace(3.4, 10.6, 4), np.full(4, 7.0)], axis=1)
+    x0 = encode(way, SCENE, config)
+    out = tuning.polish_path(x0, SCENE, CostParams(d_min=0.5), config, outdoor(), speed=4.0,
+                             accel=3.0, dt=1.0 / 250.0, num_steps=1200, steps=2)
+    assert out["x"].shape == x0.shape and np.all(np.isfinite(out["x"]))
+    assert np.all(np.isfinite(out["history"]))
+    for key in ("before", "after"):
+        assert np.isfinite(out[key]["cost"]) and np.isfinite(out[key]["flown_rms_error"])
+
+
+def test_plan_file_flight_table_is_validated():
+    base = {"scene": {"kind": "2d", "lower": [0.0, 0.0], "upper": [20.0, 12.0],
+                      "start": [1.0, 6.0], "goal": [13.0, 6.0]}}
+    assert parse_plan(dict(base, flight={"speed": 3.0}), "f.toml").flight.speed == 3.0
+    for flight, match in (({"speed": -1.0}, "speed"), ({"rate_hz": 100.0}, "dt"),
+                          ({"payloads": [-1.0]}, "payloads"), ({"wind": 1.0}, "wind"),
+                          ({"vehicle": "blimp"}, "vehicle")):
+        with pytest.raises(PlanConfigError, match=match):
+            parse_plan(dict(base, flight=flight), "f.toml")
