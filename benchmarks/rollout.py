@@ -14,7 +14,9 @@ of about 2.2 to 4.9 m/s, starting at rest; ``jiwoa.dynamics.figure_eight_referen
 * gradient: ``jax.grad`` of that loss with respect to every field of the Gains.
 
 Each is compiled ahead of time (compile seconds printed apart), run once to warm up, then
-timed ``--repeats`` times with ``block_until_ready``; the median is printed. Targets (issue):
+timed ``--repeats`` times with ``block_until_ready``; the medians of wall and process CPU
+seconds are printed (CPU seconds are steadier on a shared machine; XLA runs these loops on
+one thread). Targets (issue):
 forward < 2 s, gradient < 5x the forward. The last line compares the two gradients.
 """
 
@@ -44,12 +46,13 @@ def timed(fn, args, repeats):
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - start
     out = jax.block_until_ready(compiled(*args))  # warm-up
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         out = jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - start)
-    return compile_s, float(np.median(times)), out
+        cpu.append(time.process_time() - start_cpu)
+    return compile_s, float(np.median(times)), float(np.median(cpu)), out
 
 
 def main():
@@ -85,16 +88,18 @@ def main():
                 errors = jax.vmap(dyn.tracking_error)(flights, refs)
                 return jnp.mean(errors.rms)
 
-            c_f, t_f, flights = timed(fly, (gains, refs), args.repeats)
-            c_l, t_l, value = timed(loss, (gains, refs), args.repeats)
-            c_g, t_g, grad = timed(jax.grad(loss), (gains, refs), args.repeats)
+            c_f, t_f, u_f, flights = timed(fly, (gains, refs), args.repeats)
+            c_l, t_l, u_l, value = timed(loss, (gains, refs), args.repeats)
+            c_g, t_g, u_g, grad = timed(jax.grad(loss), (gains, refs), args.repeats)
             finite = all(bool(jnp.isfinite(g)) for g in grad)
             grads.append(np.asarray(grad, dtype=np.float64))
-            print(f"checkpoint={checkpoint!s:5}  forward {t_f:6.3f} s (compile {c_f:5.1f} s)  "
-                  f"loss {t_l:6.3f} s (compile {c_l:5.1f} s)  gradient {t_g:6.3f} s "
-                  f"(compile {c_g:5.1f} s)  gradient / forward {t_g / t_f:4.1f}x  "
-                  f"mean RMS {float(value):.3f} m  grad finite {finite}  "
-                  f"max tilt {np.degrees(float(flights.tilt.max())):.1f} deg")
+            print(f"checkpoint={checkpoint!s:5}  forward {t_f:6.3f} s (cpu {u_f:6.3f}, compile "
+                  f"{c_f:4.1f})  loss {t_l:6.3f} s (cpu {u_l:6.3f}, compile {c_l:4.1f})  "
+                  f"gradient {t_g:6.3f} s (cpu {u_g:6.3f}, compile {c_g:4.1f})  "
+                  f"gradient / forward {t_g / t_f:4.1f}x (cpu {u_g / u_f:4.1f}x), "
+                  f"/ loss {t_g / t_l:4.1f}x (cpu {u_g / u_l:4.1f}x)")
+            print(f"    mean RMS {float(value):.3f} m, gradient finite {finite}, max tilt "
+                  f"{np.degrees(float(flights.tilt.max())):.1f} deg")
         a, b = grads
         print(f"checkpoint on vs off: max |difference| of the gradients "
               f"{np.max(np.abs(a - b)):.2e} (largest component {np.max(np.abs(a)):.2e}); "

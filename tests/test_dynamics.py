@@ -14,6 +14,7 @@ Documented step responses (default Gains, both presets; asserted below):
   Crazyflie, 2.26 s outdoor).
 """
 
+import functools
 import math
 
 import jax
@@ -37,7 +38,18 @@ DT = 1.0 / 500.0
 VEHICLES = {"crazyflie": crazyflie(), "outdoor": outdoor()}
 START = (0.0, 0.0, -1.0)
 
-fly = jax.jit(rollout, static_argnames=("dt", "smooth", "checkpoint", "unroll"))
+
+
+@functools.partial(jax.jit, static_argnames=("smooth",))
+def _fly(vehicle, model, gains, reference, smooth):
+    return rollout(vehicle, gains, reference, model=model, smooth=smooth)
+
+
+def fly(vehicle, gains, reference, model=None, smooth=True):
+    """``rollout`` with the controller's model always passed: one compile with or without."""
+    return _fly(vehicle, vehicle if model is None else model, gains, reference, smooth)
+
+
 fly_batch = jax.jit(jax.vmap(rollout, in_axes=(0, 0, 0)))  # vehicles, gains, references
 
 
@@ -51,8 +63,12 @@ def _loss(vehicle, gains, reference, checkpoint):
     return jnp.mean(jnp.sum(err * err, axis=-1)) + 0.1 * jnp.mean(flight.euler[:, 2] ** 2)
 
 
-loss_jit = jax.jit(_loss, static_argnums=3)
-grad_jit = jax.jit(jax.grad(_loss, argnums=(0, 1)), static_argnums=3)
+# value and gradient from one compiled function (finite differences reuse it)
+grad_jit = jax.jit(jax.value_and_grad(_loss, argnums=(0, 1)), static_argnums=3)
+
+
+def loss_jit(vehicle, gains, reference, checkpoint):
+    return grad_jit(vehicle, gains, reference, checkpoint)[0]
 
 
 def _settle(response, goal, tolerance):
@@ -399,7 +415,7 @@ def test_gradient_matches_central_differences_in_float64():
         v = outdoor()
         ref = step_reference(START, (1.0, -0.5, -1.5), N_FD, yaw=0.4, dtype=jnp.float64)
         gains = jax.tree_util.tree_map(lambda x: jnp.float64(x), Gains())
-        g_vehicle, g_gains = grad_jit(v, gains, ref, True)
+        _, (g_vehicle, g_gains) = grad_jit(v, gains, ref, True)
         names = ("position_p_xy", "position_p_z", "velocity_p_xy", "velocity_i_xy",
                  "velocity_d_xy", "velocity_p_z", "attitude_p_rp", "attitude_p_yaw",
                  "rate_p_rp", "rate_d_rp", "rate_p_yaw")
@@ -420,7 +436,7 @@ def test_gradient_matches_central_differences_in_float64():
 def test_gradient_is_finite_in_float32_over_3_s_of_flight():
     v = crazyflie()
     ref = dyn.figure_eight_reference((0.0, 0.0, -2.0), 3.0, 6.0, N_GRAD, ramp=0.5)
-    g_vehicle, g_gains = grad_jit(v, Gains(), ref, False)   # (float64 above: checkpointed)
+    _, (g_vehicle, g_gains) = grad_jit(v, Gains(), ref, False)   # (float64: checkpointed)
     values = np.asarray(jax.tree_util.tree_leaves((g_vehicle, g_gains)), dtype=np.float64)
     assert np.all(np.isfinite(values))
     assert abs(float(g_gains.position_p_xy)) > 1e-4 and abs(float(g_gains.velocity_p_xy)) > 1e-4

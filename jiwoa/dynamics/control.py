@@ -62,7 +62,6 @@ __all__ = ["Gains", "ControllerState", "ControlInfo", "Tuning", "check_gains",
            "init_controller", "tuning", "control", "smooth_clip", "smooth_floor",
            "radial_clip", "SOFTNESS", "SQRT_KNEE"]
 
-_ONE_SOFTPLUS = True
 SOFTNESS = 0.02   # smooth saturations bend over this fraction of their range
 SQRT_KNEE = 0.05  # below this fraction of max_rotor_speed, speed(f) is sqrt's tangent line
 
@@ -196,8 +195,7 @@ def check_gains(gains: Gains) -> None:
 
 
 def smooth_clip(x, lo, hi, smooth: bool = True, width=None):
-    """``clip(x, lo, hi)``, smooth: ``x - w softplus((x - hi)/w) + w softplus((lo - x)/w)``
-    (computed with the softplus of the nearer limit only; the other term is < w e^-25).
+    """``clip(x, lo, hi)``, smooth: ``x - w softplus((x - hi)/w) + w softplus((lo - x)/w)``.
 
     Strictly increasing and strictly inside ``(lo, hi)`` in exact arithmetic (a final clip
     catches rounding far outside the range), equal to ``x`` to rounding once ``x`` is a few
@@ -207,16 +205,7 @@ def smooth_clip(x, lo, hi, smooth: bool = True, width=None):
     if not smooth:
         return jnp.clip(x, lo, hi)
     w = SOFTNESS * (hi - lo) if width is None else width
-    # One softplus, on the nearer limit: the other one's term is below w e^-25 (range / w
-    # = 50) wherever this one's matters, and dropping it halves the transcendental work
-    # (the largest cost of the reverse pass).
-    if not _ONE_SOFTPLUS:
-        y = x - w * jax.nn.softplus((x - hi) / w) + w * jax.nn.softplus((lo - x) / w)
-        return jnp.clip(y, lo, hi)
-    mid = 0.5 * (lo + hi)
-    half = 0.5 * (hi - lo)
-    dist = jnp.abs(x - mid)
-    y = mid + jnp.sign(x - mid) * (half - w * jax.nn.softplus((half - dist) / w))
+    y = x - w * jax.nn.softplus((x - hi) / w) + w * jax.nn.softplus((lo - x) / w)
     return jnp.clip(y, lo, hi)  # only rounding (far outside the range) can reach a limit
 
 

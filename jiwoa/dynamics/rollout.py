@@ -33,7 +33,6 @@ __all__ = ["Reference", "Flight", "TrackingError", "rollout", "tracking_error",
 
 DEFAULT_DT = 1.0 / 500.0   # 500 Hz, as crazyflow; gym-pybullet-drones runs 240 Hz
 MAX_DT = 1.0 / 240.0       # quadrotor_facts.md: 48 Hz limit-cycles, 240 Hz converges
-_ANCHOR = True
 
 
 class Reference(NamedTuple):
@@ -174,12 +173,11 @@ def rollout(vehicle: VehicleParams, gains: Gains, reference: Reference,
     # Under vmap, give every constant the batch axis of whatever is batched (adding 0 x
     # the sum of all inputs): a constant shared by the batch would otherwise be broadcast
     # inside the loop, and its gradient summed over the batch at every reverse step
-    # (1.5x slower reverse pass, 50 rollouts); this way it is summed once, after the loop.
+    # (a 1.2x slower reverse pass at 50 rollouts); this way it is summed once, after the loop.
     leaves = jax.tree_util.tree_leaves((vehicle, model, gains, initial_state,
                                         reference.position[0]))
     anchor = 0.0 * sum(jnp.sum(jnp.asarray(x, dtype)) for x in leaves)
-    if _ANCHOR:
-        frame, tune = jax.tree_util.tree_map(lambda x: x + anchor, (frame, tune))
+    frame, tune = jax.tree_util.tree_map(lambda x: x + anchor, (frame, tune))
     state = vh.state_to_tuple(initial_state)
     memory = ((jnp.zeros((), dtype),) * 3, state[1], state[3])
     xs = tuple(reference.position[:, i] for i in range(3)) + tuple(
