@@ -2,9 +2,9 @@
 mixer, hover equilibrium, step responses, saturation and tilt limits, payload, batching,
 gradients against finite differences, and input validation.
 
-Every rollout has ``N`` = 5000 steps (10 s at 500 Hz) or, for gradients, ``N_GRAD`` steps, and
-goes through the module-level jitted functions below, so each (function, shape, dtype)
-compiles once for the whole file.
+Every rollout has ``N`` = 5000 steps (10 s at 500 Hz), or for gradients ``N_GRAD`` (float32)
+or ``N_FD`` (float64) steps, and goes through the module-level jitted functions below, so
+each (function, shape, dtype) compiles once for the whole file.
 
 Documented step responses (default Gains, both presets; asserted below):
 
@@ -348,6 +348,8 @@ def test_payload_beyond_thrust_limit_sinks_and_saturates_without_nan(name):
     leaves = jax.tree_util.tree_leaves(f)
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in leaves if jnp.issubdtype(x.dtype,
                                                                                  jnp.floating))
+    assert float(f.rotor_speed.max()) <= v.max_rotor_speed * (1 + 1e-6)
+    assert float(f.rotor_speed[500:].min()) >= 0.9 * v.max_rotor_speed   # flat out
     z = np.asarray(f.position[:, 2])
     assert z[-1] > START[2] + 5.0                # sinks (NED: +z is down)
     assert float(jnp.mean(f.thrust_saturated[500:])) == 1.0

@@ -18,11 +18,12 @@ simulation rate:
 3. **thrust and attitude set-point**: the specific force the rotors must supply is
    ``u = g e_z - a_sp`` (the desired body ``z`` axis is ``u / |u|``). Its vertical part is
    limited first to ``[thrust_min, thrust_max]`` of the vehicle's maximum thrust per unit
-   mass (vertical priority, as PX4); then the horizontal part to
+   mass (vertical priority); then the horizontal part to
    ``min(tan(tilt_max) u_z, sqrt(u_max^2 - u_z^2))`` (the tilt limit and the thrust left).
    The desired attitude has body ``z`` along ``u`` and its ``x`` axis the heading
-   ``(cos yaw_ref, sin yaw_ref, 0)`` projected on the plane normal to it; the collective thrust is ``(m + payload) u . (R e_z)`` (the part
-   of ``u`` along the current body axis), floored at the same ``thrust_min``;
+   ``(cos yaw_ref, sin yaw_ref, 0)`` projected on the plane normal to it; the collective
+   thrust is ``(m + payload) u . (R e_z)`` (the part of ``u`` along the current body
+   axis), floored at the same ``thrust_min``;
 4. **attitude P**, tilt first (PX4's "reduced attitude"): the roll/pitch error is
    ``e_z x (R^T z_d)`` (``|.|`` = sine of the angle between the body z axis and z_d; no
    arccos), the yaw error the angle, about z_d, from the body x axis tilted onto z_d (by the
@@ -32,7 +33,7 @@ simulation rate:
 5. **rate PD** ``dw_sp = K_w (w_sp - w) - K_wd dw/dt`` (D on the measured angular
    acceleration), torque ``J dw_sp + w x J w``; the yaw torque is limited to
    ``yaw_torque_share`` of what the rotors can add without leaving their range at the
-   current collective thrust (yaw yields first, as in PX4's mixer);
+   current collective thrust (yaw yields first, the usual mixer priority);
 6. **mixer**: rotor thrusts ``M^-1 (T, torque)`` (:func:`jiwoa.dynamics.vehicle.mixer_matrix`),
    speeds ``sqrt(f / kf)``, limited to ``[0, max_rotor_speed]``.
 

@@ -261,8 +261,7 @@ def quaternion_from_euler(roll, pitch, yaw) -> jax.Array:
 def hover_state(vehicle: VehicleParams, position=(0.0, 0.0, 0.0), yaw=0.0,
                 dtype=None) -> State:
     """At rest at ``position`` (NED, m), level, heading ``yaw``, rotors at hover speed
-    (not limited: an overloaded vehicle starts above its top speed and the motors' limit
-    brings it down at the first step)."""
+    (at most ``max_rotor_speed``: an overloaded vehicle starts at full speed)."""
     if dtype is None:
         dtype = jnp.asarray(position).dtype
         if not jnp.issubdtype(dtype, jnp.floating):
@@ -270,7 +269,8 @@ def hover_state(vehicle: VehicleParams, position=(0.0, 0.0, 0.0), yaw=0.0,
     pos = jnp.asarray(position, dtype)
     yaw = jnp.asarray(yaw, dtype)
     zero = jnp.zeros((3,), dtype)
-    speed = jnp.asarray(hover_rotor_speed(vehicle), dtype)
+    speed = jnp.minimum(jnp.asarray(hover_rotor_speed(vehicle), dtype),
+                        jnp.asarray(vehicle.max_rotor_speed, dtype))
     return State(position=pos, velocity=zero,
                  quaternion=quaternion_from_euler(zero[0], zero[0], yaw),
                  body_rates=zero, rotor_speed=jnp.broadcast_to(speed, (4,)))
@@ -408,7 +408,10 @@ def _advance(a: Airframe, state, command, dt):
     the thrust that acted."""
     p, v, q, w, speed = state
     command = [jnp.clip(c, 0.0, a.max_speed) for c in command]
-    speed = tuple(s + a.blend * (c - s) for s, c in zip(speed, command))
+    # the lag moves each speed towards its command; the clip keeps a speed that started
+    # out of range (a user's initial state) inside it
+    speed = tuple(jnp.clip(s + a.blend * (c - s), 0.0, a.max_speed)
+                  for s, c in zip(speed, command))
     linear, angular, thrust = _accelerations(a, q, w, speed)
     v = tuple(vi + dt * ai for vi, ai in zip(v, linear))
     p = tuple(pi + dt * vi for pi, vi in zip(p, v))
