@@ -76,6 +76,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _count_overrides(args) -> dict:
+    """``--trials`` / ``--steps`` of `bench` and `plan` as dataclass overrides."""
+    out = {}
+    if args.trials:
+        out["num_trials"] = args.trials
+    if args.steps:
+        out["num_steps"] = args.steps
+    return out
+
+
 def _bench(args) -> int:
     import dataclasses
     import tomllib
@@ -98,12 +108,7 @@ def _bench(args) -> int:
     except ConfigError as err:
         print(f"jiwoa bench: error: {err}", file=sys.stderr)
         return 2
-    overrides = {}
-    if args.trials:
-        overrides["num_trials"] = args.trials
-    if args.steps:
-        overrides["num_steps"] = args.steps
-    config = dataclasses.replace(config, **overrides)
+    config = dataclasses.replace(config, **_count_overrides(args))
     from tqdm import tqdm
 
     bar = tqdm(total=len(config.arms), desc=config.name, unit="algorithm", file=sys.stderr)
@@ -129,12 +134,7 @@ def _plan(args) -> int:
     except PlanConfigError as err:
         print(f"jiwoa plan: error: {err}", file=sys.stderr)
         return 2
-    overrides = {}
-    if args.trials:
-        overrides["num_trials"] = args.trials
-    if args.steps:
-        overrides["num_steps"] = args.steps
-    study = dataclasses.replace(study, **overrides)
+    study = dataclasses.replace(study, **_count_overrides(args))
     if study.dtype == "float64":
         import jax
         jax.config.update("jax_enable_x64", True)

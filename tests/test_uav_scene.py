@@ -212,9 +212,9 @@ def test_scenes_of_one_kind_and_capacity_share_a_tree_structure():
 
 def test_config_scene_tables_parse():
     """The [scene] tables of the shipped plan configs parse and have clear endpoints."""
-    paths = sorted(glob.glob("configs/plan_*.toml"))
-    if not paths:
-        pytest.skip("no configs/plan_*.toml")
+    from jiwoa.experiments.reproduce import CONFIG_DIR
+    paths = sorted(glob.glob(str(CONFIG_DIR / "plan_*.toml")))
+    assert len(paths) == 4, paths  # plan_2d, plan_3d, plan_terrain, plan_warehouse
     for path in paths:
         with open(path, "rb") as fh:
             raw = tomllib.load(fh)

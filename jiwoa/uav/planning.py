@@ -79,14 +79,16 @@ class PlanResult(NamedTuple):
 
 def _score(positions, scene, cost, config):
     def one(x):
-        return evaluate(x, scene, cost, config), sample(decode(x, scene, config), config)
+        nodes = decode(x, scene, config)
+        return evaluate(x, scene, cost, config), sample(nodes, config), nodes
     return jax.vmap(one)(positions)
 
 
 def _plan_program(optimizer, keys, problem, params, config):
     state, trace = core._run_batch(optimizer, keys, problem, params)
-    terms, pts = _score(state.best_position, problem.data.scene, problem.data.params, config)
-    return state.best_position, trace.curve, terms, pts
+    terms, pts, nodes = _score(state.best_position, problem.data.scene, problem.data.params,
+                               config)
+    return nodes, trace.curve, terms, pts
 
 
 _plan_program_jit = jax.jit(_plan_program, static_argnums=(0, 4))
@@ -120,9 +122,9 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
     compiled = _plan_program_jit.lower(optimizer, keys, problem, params, config).compile()
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    best, curves, terms, pts = jax.block_until_ready(compiled(keys, problem, params))
+    nodes, curves, terms, pts = jax.block_until_ready(compiled(keys, problem, params))
     run_s = time.perf_counter() - t0
-    return _result(algorithm, scene, config, best, curves, terms, pts,
+    return _result(algorithm, scene, nodes, curves, terms, pts,
                    np.ones(num_trials, dtype=bool), compile_s, run_s)
 
 
@@ -132,11 +134,10 @@ def _trials(num_trials):
     return int(num_trials)
 
 
-def _result(name, scene, config, best, curves, terms, pts, found, compile_s, run_s):
+def _result(name, scene, nodes, curves, terms, pts, found, compile_s, run_s):
+    """Host-side PlanResult; ``nodes`` were decoded inside the compiled plan program."""
     nd = scene.ndim
-    best = np.asarray(best, dtype=np.float64)
-    dec = jax.jit(jax.vmap(lambda b: decode(b, scene, config)))
-    way = np.asarray(dec(jnp.asarray(best, scene.lower.dtype)))[:, 1:-1, :nd]
+    way = np.asarray(nodes, dtype=np.float64)[:, 1:-1, :nd]
     return PlanResult(algorithm=name, waypoints=way, samples=np.asarray(pts)[..., :nd],
                       terms=_to_host(terms), curves=np.asarray(curves, dtype=np.float64),
                       found=np.asarray(found, dtype=bool), compile_s=compile_s, run_s=run_s)
