@@ -13,11 +13,12 @@ of about 2.2 to 4.9 m/s, starting at rest; ``jiwoa.dynamics.figure_eight_referen
 * loss: the mean RMS tracking error (forward only, what the gradient differentiates);
 * gradient: ``jax.grad`` of that loss with respect to every field of the Gains.
 
-Each is compiled ahead of time (compile seconds printed apart), run once to warm up, then
-timed ``--repeats`` times with ``block_until_ready``; the medians of wall and process CPU
-seconds are printed (CPU seconds are steadier on a shared machine; XLA runs these loops on
-one thread). Targets (issue):
-forward < 2 s, gradient < 5x the forward. The last line compares the two gradients.
+Each is compiled ahead of time (compile seconds printed apart) and run once to warm up;
+then ``--repeats`` rounds each run the three once, with ``block_until_ready``, so that a
+change of load on the shared machine hits all three alike. Printed: the medians of wall and
+process CPU seconds, and the median of the per-round ratios gradient / forward (with their
+range). Targets (issue): forward < 2 s, gradient < 5x the forward. The last line compares
+the two gradients. ``rollout``'s default is ``checkpoint=True``.
 """
 
 from __future__ import annotations
@@ -41,18 +42,26 @@ def references(num_rollouts: int, num_steps: int, dt: float, dtype):
     return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *refs)
 
 
-def timed(fn, args, repeats):
+def compiled(fn, args):
     start = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
+    c = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - start
-    out = jax.block_until_ready(compiled(*args))  # warm-up
-    times, cpu = [], []
+    out = jax.block_until_ready(c(*args))  # warm-up
+    return c, compile_s, out
+
+
+def interleaved(calls, repeats):
+    """Time each compiled call once per round, ``repeats`` rounds, so a change of load on
+    the shared machine hits every call alike; returns per-call lists of wall and CPU s."""
+    wall = [[] for _ in calls]
+    cpu = [[] for _ in calls]
     for _ in range(repeats):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        out = jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-    return compile_s, float(np.median(times)), float(np.median(cpu)), out
+        for i, (fn, args) in enumerate(calls):
+            start, start_cpu = time.perf_counter(), time.process_time()
+            jax.block_until_ready(fn(*args))
+            wall[i].append(time.perf_counter() - start)
+            cpu[i].append(time.process_time() - start_cpu)
+    return np.asarray(wall), np.asarray(cpu)
 
 
 def main():
@@ -60,7 +69,7 @@ def main():
     ap.add_argument("--rollouts", type=int, default=50)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--rate", type=float, default=500.0)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--vehicle", default="crazyflie", choices=("crazyflie", "outdoor"))
     ap.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     ap.add_argument("--unroll", type=int, default=1)
@@ -88,16 +97,23 @@ def main():
                 errors = jax.vmap(dyn.tracking_error)(flights, refs)
                 return jnp.mean(errors.rms)
 
-            c_f, t_f, u_f, flights = timed(fly, (gains, refs), args.repeats)
-            c_l, t_l, u_l, value = timed(loss, (gains, refs), args.repeats)
-            c_g, t_g, u_g, grad = timed(jax.grad(loss), (gains, refs), args.repeats)
+            f_c, c_f, flights = compiled(fly, (gains, refs))
+            l_c, c_l, value = compiled(loss, (gains, refs))
+            g_c, c_g, grad = compiled(jax.grad(loss), (gains, refs))
+            wall, cpu = interleaved([(f_c, (gains, refs)), (l_c, (gains, refs)),
+                                     (g_c, (gains, refs))], args.repeats)
+            (t_f, t_l, t_g), (u_f, u_l, u_g) = np.median(wall, 1), np.median(cpu, 1)
+            ratio, ratio_cpu = np.median(wall[2] / wall[0]), np.median(cpu[2] / cpu[0])
+            ratio_l = np.median(wall[2] / wall[1])
             finite = all(bool(jnp.isfinite(g)) for g in grad)
             grads.append(np.asarray(grad, dtype=np.float64))
             print(f"checkpoint={checkpoint!s:5}  forward {t_f:6.3f} s (cpu {u_f:6.3f}, compile "
                   f"{c_f:4.1f})  loss {t_l:6.3f} s (cpu {u_l:6.3f}, compile {c_l:4.1f})  "
-                  f"gradient {t_g:6.3f} s (cpu {u_g:6.3f}, compile {c_g:4.1f})  "
-                  f"gradient / forward {t_g / t_f:4.1f}x (cpu {u_g / u_f:4.1f}x), "
-                  f"/ loss {t_g / t_l:4.1f}x (cpu {u_g / u_l:4.1f}x)")
+                  f"gradient {t_g:6.3f} s (cpu {u_g:6.3f}, compile {c_g:4.1f})")
+            print(f"    gradient / forward {ratio:4.1f}x (cpu {ratio_cpu:4.1f}x; median of "
+                  f"the {args.repeats} per-round ratios, range {np.min(wall[2] / wall[0]):.1f}"
+                  f"-{np.max(wall[2] / wall[0]):.1f}x), / loss {ratio_l:4.1f}x; target < 5x: "
+                  f"{'met' if ratio < 5 else 'NOT met'}")
             print(f"    mean RMS {float(value):.3f} m, gradient finite {finite}, max tilt "
                   f"{np.degrees(float(flights.tilt.max())):.1f} deg")
         a, b = grads

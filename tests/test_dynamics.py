@@ -444,6 +444,19 @@ def test_gradient_is_finite_in_float32_over_3_s_of_flight():
     assert abs(float(g_gains.position_p_xy)) > 1e-4 and abs(float(g_gains.velocity_p_xy)) > 1e-4
 
 
+def test_hard_clips_give_a_finite_gradient_from_a_hover_start():
+    # smooth=False: the textbook clips. At a hover start every horizontal set-point is 0,
+    # where a guarded limit / max(r, tiny) once divided by tiny^2 = 0 in the reverse pass.
+    def loss(gains, ref):
+        flight = rollout(crazyflie(), gains, ref, smooth=False)
+        return jnp.mean(jnp.sum((flight.position - ref.position) ** 2, axis=-1))
+
+    ref = step_reference(START, (1.0, -0.5, -1.5), N_FD)
+    grads = jax.jit(jax.grad(loss))(Gains(), ref)
+    values = np.asarray(jax.tree_util.tree_leaves(grads), dtype=np.float64)
+    assert np.all(np.isfinite(values)) and abs(float(grads.position_p_xy)) > 1e-4
+
+
 # ----------------------------------------------------------------------------- validation
 
 

@@ -202,12 +202,21 @@ def smooth_clip(x, lo, hi, smooth: bool = True, width=None):
     catches rounding far outside the range), equal to ``x`` to rounding once ``x`` is a few
     ``w`` inside the range; ``w = SOFTNESS (hi - lo)`` unless given.
     ``smooth=False``: ``jnp.clip``.
+
+    Evaluated as one softplus, that of the nearer limit: the other term is below
+    ``w softplus(-(hi - lo) / 2w)`` (``1.4e-11 w`` at the default width; its slope
+    ``1.4e-11``), under the rounding of x. The final clip is straight-through (its value,
+    the smooth function's slope): it only ever acts on rounding. Both cut the reverse pass
+    of a rollout by about 20 % (``benchmarks/rollout.py``).
     """
     if not smooth:
         return jnp.clip(x, lo, hi)
     w = SOFTNESS * (hi - lo) if width is None else width
-    y = x - w * jax.nn.softplus((x - hi) / w) + w * jax.nn.softplus((lo - x) / w)
-    return jnp.clip(y, lo, hi)  # only rounding (far outside the range) can reach a limit
+    # upper half: x - w sp((x - hi) / w); lower half: x + w sp((lo - x) / w)
+    upper = 2.0 * x > lo + hi
+    y = x - jnp.where(upper, w, -w) * jax.nn.softplus(jnp.where(upper, x - hi, lo - x) / w)
+    sg = jax.lax.stop_gradient
+    return sg(jnp.clip(y, lo, hi)) + (y - sg(y))   # the clip's value exactly, y's slope
 
 
 def smooth_floor(x, lo, scale, smooth: bool = True):
@@ -234,7 +243,10 @@ def _radial_scale(r2, limit, smooth):
     """The factor of :func:`radial_clip` for a vector of squared norm ``r2``."""
     r = vh._safe_sqrt(r2)
     if not smooth:
-        return jnp.minimum(1.0, limit / jnp.maximum(r, 1e-30 * limit))
+        # (a where, not limit / max(r, tiny): the reverse pass of that divides by tiny^2,
+        # which underflows to 0 at r = 0 and gave a NaN gradient from a hover start)
+        over = r > limit
+        return jnp.where(over, limit / jnp.where(over, r, limit), 1.0)
     w = SOFTNESS * limit
     # r - w sp((r - L) / w) = L - w sp((L - r) / w): the second form has no cancellation
     # for r >> L; below L / 2 the correction (< w e^-25) is divided by L / 2, not by r

@@ -37,7 +37,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jiwoa.dynamics import reference as reference_mod
-from jiwoa.dynamics.rollout import Reference as _RolloutReference
 from jiwoa.dynamics.rollout import rollout as _rollout
 from jiwoa.dynamics.control import Gains
 from jiwoa.dynamics.vehicle import VehicleParams, crazyflie, outdoor
@@ -150,7 +149,7 @@ def _fly(samples, scene, vehicle, gains, settings: FlightSettings, num_steps: in
     ref = reference_mod.from_samples(pts, speed=settings.speed, accel=settings.accel,
                                      dt=settings.dt, num_steps=num_steps,
                                      altitude=settings.altitude)
-    flight = _rollout(vehicle, gains, _RolloutReference(*ref[:4]), dt=settings.dt)
+    flight = _rollout(vehicle, gains, ref, dt=settings.dt)
     return flight, ref, _report(flight, ref, scene, settings, vehicle)
 
 

@@ -58,27 +58,19 @@ from __future__ import annotations
 
 import functools
 import operator
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from jiwoa.dynamics.rollout import Reference
 
 __all__ = ["Reference", "scene_to_ned", "ned_to_scene", "from_samples", "minimum_time",
            "arc_length"]
 
 # Unit-tangent horizontal norm below which a sample counts as vertical (pitch > ~89.99 deg).
 VERTICAL_TOLERANCE = 1e-4
-
-
-class Reference(NamedTuple):
-    """Reference sampled at the control rate (``t_i = i dt``), NED frame."""
-
-    position: jax.Array      # [T, 3]
-    velocity: jax.Array      # [T, 3]
-    acceleration: jax.Array  # [T, 3]
-    yaw: jax.Array           # [T] radians, atan2(v_e, v_n), continuous (unwrapped)
-    arrival: jax.Array       # scalar: time (s) at which the profile reaches the goal
 
 
 # --------------------------------------------------------------------------- frames

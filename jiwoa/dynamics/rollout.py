@@ -36,12 +36,18 @@ MAX_DT = 1.0 / 240.0       # quadrotor_facts.md: 48 Hz limit-cycles, 240 Hz conv
 
 
 class Reference(NamedTuple):
-    """A reference trajectory sampled at the control rate (NED, SI units)."""
+    """A reference trajectory sampled at the control rate (``t_i = i dt``; NED, SI units).
+
+    The one reference type of the package: the builders below and
+    :func:`jiwoa.dynamics.reference.from_samples` (a planned path timed by arc length, which
+    also sets ``arrival``) all return it, and :func:`rollout` reads the first four fields.
+    """
 
     position: jax.Array      # [T, 3] m
     velocity: jax.Array      # [T, 3] m/s, feed-forward
     acceleration: jax.Array  # [T, 3] m/s^2, feed-forward
     yaw: jax.Array           # [T] rad
+    arrival: jax.Array | None = None  # scalar s: when the profile reaches its goal (if known)
 
 
 class Flight(NamedTuple):
@@ -97,7 +103,12 @@ def check_reference(reference: Reference) -> int:
     if not jnp.issubdtype(jnp.result_type(reference.position), jnp.floating):
         raise ValueError(f"reference.position must be floating point; got "
                          f"{jnp.result_type(reference.position)}")
+    if reference.arrival is not None and jnp.shape(reference.arrival) != ():
+        raise ValueError(f"reference.arrival must be a scalar; got shape "
+                         f"{jnp.shape(reference.arrival)}")
     for name, value in reference._asdict().items():
+        if value is None:
+            continue
         if not isinstance(value, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(value))):
             raise ValueError(f"reference.{name} must be finite")
     return T
@@ -122,7 +133,7 @@ def _cast(tree, dtype):
 def rollout(vehicle: VehicleParams, gains: Gains, reference: Reference,
             initial_state: State | None = None, dt: float = DEFAULT_DT, *,
             model: VehicleParams | None = None, smooth: bool = True,
-            checkpoint: bool = False, unroll: int = 1) -> Flight:
+            checkpoint: bool = True, unroll: int = 1) -> Flight:
     """Fly ``vehicle`` with the cascaded PID along ``reference`` (section 5.3).
 
     Args:
@@ -135,10 +146,11 @@ def rollout(vehicle: VehicleParams, gains: Gains, reference: Reference,
         model: the airframe the controller assumes (default: ``vehicle``); pass e.g. the
             airframe without its payload to let the integral find the extra weight.
         smooth: smooth saturations in the controller (default) or hard clips (static).
-        checkpoint: wrap the scan body in ``jax.checkpoint`` (static): reverse mode stores
-            only the carry per step (26 numbers) and recomputes the body, for long horizons.
-            The forward pass is unchanged; on CPU the gradient is also faster with it
-            (``benchmarks/rollout.py``: about 2x for 50 x 10,000 steps).
+        checkpoint: wrap the scan body in ``jax.checkpoint`` (static; default on): reverse
+            mode stores only the carry per step (26 numbers) and recomputes the body, so the
+            memory of a gradient is flat in the horizon. The forward pass is unchanged; on
+            CPU the gradient is also faster with it (``benchmarks/rollout.py``: 1.5-2x for
+            50 x 10,000 steps: storing every step's residuals costs more than recomputing).
         unroll: ``lax.scan``'s unroll factor (static; 1 was fastest on CPU).
 
     Returns:
@@ -174,9 +186,12 @@ def rollout(vehicle: VehicleParams, gains: Gains, reference: Reference,
     # the sum of all inputs): a constant shared by the batch would otherwise be broadcast
     # inside the loop, and its gradient summed over the batch at every reverse step
     # (a 1.2x slower reverse pass at 50 rollouts); this way it is summed once, after the loop.
+    # The anchor is a stop_gradient: otherwise every constant (the airframe's too) would
+    # depend on whatever is differentiated, and the reverse loop would carry a cotangent
+    # for each of them (1.2-1.5x slower gradients w.r.t. the gains).
     leaves = jax.tree_util.tree_leaves((vehicle, model, gains, initial_state,
                                         reference.position[0]))
-    anchor = 0.0 * sum(jnp.sum(jnp.asarray(x, dtype)) for x in leaves)
+    anchor = jax.lax.stop_gradient(0.0 * sum(jnp.sum(jnp.asarray(x, dtype)) for x in leaves))
     frame, tune = jax.tree_util.tree_map(lambda x: x + anchor, (frame, tune))
     state = vh.state_to_tuple(initial_state)
     memory = ((jnp.zeros((), dtype),) * 3, state[1], state[3])

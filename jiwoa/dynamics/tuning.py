@@ -25,7 +25,7 @@ import optax
 
 from jiwoa.dynamics import reference as reference_mod
 from jiwoa.dynamics.control import Gains
-from jiwoa.dynamics.rollout import Reference as _RolloutReference
+from jiwoa.dynamics.rollout import Reference
 from jiwoa.dynamics.rollout import rollout as _rollout
 from jiwoa.dynamics.vehicle import VehicleParams
 from jiwoa.uav.path import decode, evaluate, sample
@@ -42,7 +42,7 @@ def _rms(vehicle, gains, ref, dt, checkpoint):
     return jnp.sqrt(jnp.mean(err2))
 
 
-def mean_rms_error(vehicle: VehicleParams, gains: Gains, references: _RolloutReference,
+def mean_rms_error(vehicle: VehicleParams, gains: Gains, references: Reference,
                    dt: float) -> float:
     """Mean over stacked references (leading axis) of the RMS position error."""
     f = jax.jit(jax.vmap(lambda r: _rms(vehicle, gains, r, dt, False)))
@@ -53,7 +53,7 @@ def _with(gains: Gains, fields, logs):
     return gains._replace(**{k: jnp.exp(v) for k, v in zip(fields, logs)})
 
 
-def tune_gains(vehicle: VehicleParams, references: _RolloutReference, *, dt: float,
+def tune_gains(vehicle: VehicleParams, references: Reference, *, dt: float,
                gains: Gains = Gains(), fields: Sequence[str] = TUNED_FIELDS,
                steps: int = 30, learning_rate: float = 0.05) -> tuple[Gains, np.ndarray]:
     """Adam on ``log(gain)`` of ``fields``; returns the tuned gains and the loss per step."""
@@ -106,7 +106,7 @@ def polish_path(x0, scene, cost, config, vehicle: VehicleParams, gains: Gains = 
         pts = pts[:, :2] if scene.ndim == 2 else pts
         ref = reference_mod.from_samples(pts, speed=speed, accel=accel, dt=dt,
                                          num_steps=num_steps, altitude=altitude)
-        return _rms(vehicle, gains, _RolloutReference(*ref[:4]), dt, True)
+        return _rms(vehicle, gains, ref, dt, True)
 
     def loss(x):
         return evaluate(x, scene, cost, config).cost + weight * flown_rms(x)
