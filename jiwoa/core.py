@@ -390,8 +390,13 @@ def run_trials(
     *,
     num_trials: int,
     dtype: Any = None,
+    devices: Any = None,
 ):
     """``num_trials`` independent trials as one compiled, vmapped call.
+
+    The trial axis is sharded over every JAX device (:mod:`jiwoa.sharding`: padded to a
+    multiple of the device count, the padding dropped from the result); a trial's result
+    does not depend on the number of devices or of trials beside it.
 
     Args:
       optimizer: from ``jiwoa.algorithms.get(name).make(...)``.
@@ -401,13 +406,16 @@ def run_trials(
         dtype; a new value reuses the compiled program.
       num_trials: number of trials (the leading axis of every output).
       dtype: "float32" or "float64" (needs x64); default: JAX's default float dtype.
+      devices: the devices to split the trials over (default: :func:`jiwoa.sharding.trial_devices`).
 
     Returns:
       ``(final_state, trace)``, each leaf with a leading ``[num_trials]`` axis.
     """
-    keys = trial_keys(key, num_trials)
+    from jiwoa import sharding
+    trial_keys(key, num_trials)  # validates num_trials and the key before anything else
     problem, params = prepare(optimizer, problem, params, dtype)
-    return _run_batch_jit(optimizer, keys, problem, params)
+    keys = sharding.trial_keys(key, num_trials, devices)
+    return sharding.take(_run_batch_jit(optimizer, keys, problem, params), num_trials)
 
 
 # ----------------------------------------------------------------------------------------------

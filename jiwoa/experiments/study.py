@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jiwoa import algorithms, analysis, core, problems
+from jiwoa import algorithms, analysis, core, problems, sharding
 
 __all__ = ["Arm", "Cell", "run_cell", "run_arm", "run_group", "run_study", "sweep_param"]
 
@@ -90,12 +90,14 @@ def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
     """Run ``num_trials`` trials of ``arm`` on problem ``problem_name`` as one batch."""
     optimizer, params = arm.build(population_size, num_steps)
     problem = problems.get(problem_name)
-    keys = core.trial_keys(seed, num_trials)
+    core.trial_keys(seed, num_trials)  # validation
+    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
     compiled, compile_s = _compiled_batch(optimizer, keys, prepared, params)
     start = time.perf_counter()
     state, trace = jax.block_until_ready(compiled(keys, prepared, params))
     run_s = time.perf_counter() - start
+    state, trace = sharding.take((state, trace), num_trials)
     curves = np.asarray(trace.curve, dtype=np.float64)
     moves = getattr(trace.info, "moves", None)
     edbi = None
@@ -149,13 +151,17 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
     problem_list = tuple(problems.stack(g).with_dtype(dt) if len(g) > 1
                          else core.prepare(optimizer, problems.get(g[0]), params, dtype)[0]
                          for g in groups)
-    keys = core.trial_keys(seed, num_trials)
+    core.trial_keys(seed, num_trials)  # validation
+    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     start = time.perf_counter()
     compiled = _run_problems_jit.lower(optimizer, stacked, keys, problem_list, params).compile()
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
     outs = jax.block_until_ready(compiled(keys, problem_list, params))
     run_s = time.perf_counter() - start
+    # the trial axis: 0 for a lone problem, 1 under a stack's lax.map
+    outs = tuple(sharding.take(out, num_trials, axis=1 if is_stack else 0)
+                 for out, is_stack in zip(outs, stacked))
     cells = []
     share = 1.0 / len(names)
     for group, is_stack, (state, trace) in zip(groups, stacked, outs):
@@ -222,11 +228,12 @@ def sweep_param(arm: Arm, problem_name: str, param: str, values: Iterable[float]
         if check is not None:
             check(params._replace(**{param: float(v)}))
     problem = problems.get(problem_name)
-    keys = core.trial_keys(seed, num_trials)
+    core.trial_keys(seed, num_trials)  # validation
+    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
     grid = jnp.asarray(values, prepared.dtype)
-    return np.asarray(_sweep_batch(optimizer, param, keys, prepared, params, grid),
-                      dtype=np.float64)
+    out = _sweep_batch(optimizer, param, keys, prepared, params, grid)
+    return np.asarray(sharding.take(out, num_trials, axis=1), dtype=np.float64)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jiwoa import algorithms, core
+from jiwoa import algorithms, core, sharding
 from jiwoa.uav import grid
 from jiwoa.uav.path import (CostParams, PathConfig, PathData, PathTerms, check_cost_params,
                             decode, evaluate, evaluate_nodes, path_problem, sample)
@@ -116,7 +116,8 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
     spec = algorithms.get(algorithm)
     optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
     problem = path_problem(scene, config, cost)
-    keys = core.trial_keys(seed, _trials(num_trials))
+    core.trial_keys(seed, _trials(num_trials))  # validation
+    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     problem, params = core.prepare(optimizer, problem, params, dtype)
     t0 = time.perf_counter()
     compiled = _plan_program_jit.lower(optimizer, keys, problem, params, config).compile()
@@ -124,6 +125,7 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
     t0 = time.perf_counter()
     nodes, curves, terms, pts = jax.block_until_ready(compiled(keys, problem, params))
     run_s = time.perf_counter() - t0
+    nodes, curves, terms, pts = sharding.take((nodes, curves, terms, pts), num_trials)
     return _result(algorithm, scene, nodes, curves, terms, pts,
                    np.ones(num_trials, dtype=bool), compile_s, run_s)
 

@@ -1,0 +1,109 @@
+"""The trial axis over every JAX device: a 1-D ``Mesh`` and ``NamedSharding`` of the keys.
+
+Every batched runner of jiwoa (:func:`jiwoa.run_trials`, the experiment cells and arms, the
+path planners) computes ``num_trials`` independent trials as one vmapped program whose only
+per-trial input is the trial keys ``fold_in(key, i)``. :func:`trial_keys` builds those keys
+for a trial count padded up to a multiple of the number of devices (the padding trials are
+trials ``num_trials .. padded - 1`` of the same stream, computed and then dropped) and places
+them with ``NamedSharding(Mesh(devices, ("trials",)), P("trials"))``. ``jax.jit`` then
+partitions the whole program along the trial axis (GSPMD): each device runs its block of
+trials, and the other inputs (problem, params) are replicated. :func:`take` drops the
+padding and brings the result to the host.
+
+A trial's numbers depend only on its key, never on which device ran it or on how many trials
+ran beside it, so results on 1 and on N devices agree (to the rounding of XLA's code for the
+block shape; ``tests/test_sharding.py`` runs 4 host devices in a subprocess and finds them
+bit-identical on this machine).
+
+Devices: all of ``jax.devices()`` by default (every local GPU, or the
+``XLA_FLAGS=--xla_force_host_platform_device_count=N`` CPU devices). ``JIWOA_DEVICES=K`` uses
+the first K; ``JIWOA_DEVICES=1`` turns sharding off. On several hosts, call
+``jax.distributed.initialize()`` before anything else: ``jax.devices()`` is then the global
+list, every process builds the same keys (they are a function of the seed), each holds the
+blocks of its own devices (``jax.make_array_from_callback``), and :func:`take` gathers the
+result on every process.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Sequence
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+__all__ = ["TRIALS", "trial_devices", "trial_mesh", "padded_count", "trial_keys", "take"]
+
+TRIALS = "trials"
+
+
+def trial_devices(devices: Sequence[Any] | None = None) -> list:
+    """The devices the trial axis is split over (see the module docstring)."""
+    if devices is not None:
+        devices = list(devices)
+        if not devices:
+            raise ValueError("devices must name at least one device")
+        return devices
+    devices = jax.devices()
+    limit = os.environ.get("JIWOA_DEVICES")
+    if limit:
+        try:
+            k = int(limit)
+        except ValueError:
+            raise ValueError(f"JIWOA_DEVICES must be a positive integer; got {limit!r}") from None
+        if not 1 <= k:
+            raise ValueError(f"JIWOA_DEVICES must be a positive integer; got {limit!r}")
+        devices = devices[:k]
+    return list(devices)
+
+
+def trial_mesh(devices: Sequence[Any] | None = None) -> Mesh:
+    """A 1-D mesh with axis ``"trials"`` over :func:`trial_devices`."""
+    return Mesh(np.asarray(trial_devices(devices), dtype=object), (TRIALS,))
+
+
+def padded_count(num_trials: int, num_devices: int) -> int:
+    """``num_trials`` rounded up to a multiple of ``num_devices``."""
+    return -(-int(num_trials) // int(num_devices)) * int(num_devices)
+
+
+def trial_keys(key_or_seed: Any, num_trials: int,
+               devices: Sequence[Any] | None = None) -> jax.Array:
+    """Keys of trials ``0 .. padded - 1`` (``fold_in(key, i)``), sharded over the devices.
+
+    ``padded = padded_count(num_trials, len(devices))``; with one device this is exactly
+    :func:`jiwoa.core.trial_keys` (unsharded, unpadded).
+    """
+    from jiwoa import core  # (core imports this module)
+    devices = trial_devices(devices)
+    if len(devices) == 1:
+        return core.trial_keys(key_or_seed, num_trials)
+    padded = padded_count(num_trials, len(devices))
+    keys = core.trial_keys(key_or_seed, padded)
+    sharding = NamedSharding(trial_mesh(devices), PartitionSpec(TRIALS))
+    data = np.asarray(jax.random.key_data(keys))
+    impl = jax.random.key_impl(keys)
+    placed = jax.make_array_from_callback(
+        data.shape, NamedSharding(sharding.mesh, PartitionSpec(TRIALS, None)),
+        lambda index: data[index])
+    return jax.random.wrap_key_data(placed, impl=impl)
+
+
+def _host(x):
+    if isinstance(x, jax.Array) and not x.is_fully_addressable:
+        from jax.experimental import multihost_utils
+        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    return x
+
+
+def take(tree: Any, num_trials: int, axis: int = 0) -> Any:
+    """Drop the padding trials (``axis`` is the trial axis of every leaf) and gather leaves
+    that span several hosts; single-host arrays stay JAX arrays."""
+    def one(x):
+        x = _host(x)
+        if np.shape(x)[axis] == num_trials:
+            return x
+        index = (slice(None),) * axis + (slice(0, num_trials),)
+        return x[index]
+    return jax.tree_util.tree_map(one, tree)
