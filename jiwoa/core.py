@@ -43,6 +43,8 @@ __all__ = [
 # Populations larger than this are rejected: whale indices are drawn with 16-bit-half
 # multiply-shift arithmetic in uint32 (ops/random.py), exact for up to 2**16 members.
 MAX_POPULATION_SIZE = 65536
+MAX_STEPS = 10_000_000      # iterations per run (int32 step indices; far beyond any study)
+MAX_TRIALS = 1_000_000      # trials per batched call (as the planners)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -264,14 +266,16 @@ class Optimizer:
 
 
 def validate_counts(population_size: Any, num_steps: Any) -> None:
-    """Raise ValueError unless 2 <= population_size <= 65536 and num_steps >= 1 (integers)."""
+    """Raise ValueError unless 2 <= population_size <= 65536 and 1 <= num_steps <= 10^7
+    (integers; step indices are int32, and a longer run is a mistake, not a study)."""
     if not _is_int(population_size) or not 2 <= int(population_size) <= MAX_POPULATION_SIZE:
         raise ValueError(
             f"population_size must be an integer in [2, {MAX_POPULATION_SIZE}]; "
             f"got {population_size!r}"
         )
-    if not _is_int(num_steps) or int(num_steps) < 1:
-        raise ValueError(f"num_steps must be an integer >= 1; got {num_steps!r}")
+    if not _is_int(num_steps) or not 1 <= int(num_steps) <= MAX_STEPS:
+        raise ValueError(f"num_steps must be an integer in [1, {MAX_STEPS}] (>= 1); got "
+                         f"{num_steps!r}")
 
 
 def _is_int(value: Any) -> bool:
@@ -357,8 +361,9 @@ def as_key(key_or_seed: Any) -> jax.Array:
 
 def trial_keys(key_or_seed: Any, num_trials: int) -> jax.Array:
     """Keys of trials ``0..num_trials-1``: trial ``i`` gets ``fold_in(key, i)``."""
-    if not _is_int(num_trials) or num_trials < 1:
-        raise ValueError(f"num_trials must be an integer >= 1; got {num_trials!r}")
+    if not _is_int(num_trials) or not 1 <= num_trials <= MAX_TRIALS:
+        raise ValueError(f"num_trials must be an integer in [1, {MAX_TRIALS}] (>= 1); got "
+                         f"{num_trials!r}")
     key = as_key(key_or_seed)
     return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(num_trials, dtype=jnp.uint32))
 

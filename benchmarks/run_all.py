@@ -1,0 +1,244 @@
+"""Every benchmark in one command; writes ``benchmarks/RESULTS.md``.
+
+    python benchmarks/run_all.py [--out benchmarks/RESULTS.md] [--quick] [--skip-mealpy]
+                                 [--trials 50,500,5000] [--mealpy-trials 3]
+
+Sections (each measured in this run, on this machine):
+
+1. **Algorithms** (in this process): every population algorithm on F1 (30-D sphere, population
+   30, 500 steps, float32, ``diagnostics=False`` where the algorithm has it): compile seconds,
+   then the median wall time of 3 executions at each ``--trials`` count, milliseconds per trial
+   and trials per second. Wall time should grow linearly with the trial count once the batch
+   fills the machine; the table prints the ratio of each step to the linear prediction.
+2. **mealpy** (when installed: ``pip install -e '.[bench]'``): WOA, PSO, GA, ABC and ACO_R
+   (``OriginalWOA``, ``OriginalPSO``, ``BaseGA``, ``OriginalABC``, ``OriginalACOR``) on the same
+   work, one trial at a time, ``--mealpy-trials`` trials each; the ratio is mealpy's median
+   seconds per trial over jiwoa's at the largest trial count.
+3. **Scripts** (each in a subprocess, its peak resident memory read from ``wait4``): the full
+   Table 4.2 (``table42.py``), warehouse path planning (``plan_warehouse.py``), the quadrotor
+   rollouts and their gradient (``rollout.py``) and IWOA/WOA throughput in float32 and float64
+   (``throughput.py``); their output is quoted whole.
+
+``--quick`` shrinks everything (trials 50,500; 1 mealpy trial; smaller script arguments) for a
+smoke run; RESULTS.md says which mode produced it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+import jiwoa  # noqa: E402
+from jiwoa import core, report  # noqa: E402
+
+POP, DIMS, STEPS = 30, 30, 500
+ALGORITHMS = ("iwoa", "woa", "pso", "ga", "abc", "aco", "iabc", "iga")
+MEALPY = {"woa": ("swarm_based.WOA", "OriginalWOA"), "pso": ("swarm_based.PSO", "OriginalPSO"),
+          "ga": ("evolutionary_based.GA", "BaseGA"), "abc": ("swarm_based.ABC", "OriginalABC"),
+          "aco": ("swarm_based.ACOR", "OriginalACOR")}
+
+
+def _build(name: str):
+    spec = jiwoa.algorithms.get(name)
+    options = {"diagnostics": False} if "diagnostics" in spec.config_fields else {}
+    return spec.make(POP, STEPS, **options)
+
+
+def time_algorithm(name: str, counts, repeats: int = 3) -> dict:
+    opt = _build(name)
+    problem, params = core.prepare(opt, jiwoa.problems.get("F1"), None, "float32")
+    rows = {}
+    compile_s = None
+    for n in counts:
+        keys = core.trial_keys(0, n)
+        start = time.perf_counter()
+        compiled = core._run_batch_jit.lower(opt, keys, problem, params).compile()
+        if compile_s is None:
+            compile_s = time.perf_counter() - start
+        state, _ = jax.block_until_ready(compiled(keys, problem, params))   # warm-up
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            jax.block_until_ready(compiled(keys, problem, params))
+            times.append(time.perf_counter() - start)
+        rows[n] = {"seconds": float(np.median(times)),
+                   "median_final": float(np.median(np.asarray(state.best_fitness)))}
+    return {"compile_s": compile_s, "rows": rows}
+
+
+def time_mealpy(name: str, trials: int):
+    try:
+        import importlib
+
+        from mealpy import FloatVar
+        module, cls = MEALPY[name]
+        Model = getattr(importlib.import_module(f"mealpy.{module}"), cls)
+    except ImportError:
+        return None
+
+    def sphere(x):
+        return float(np.sum(x * x))
+
+    problem = {"obj_func": sphere, "bounds": FloatVar(lb=[-100.0] * DIMS, ub=[100.0] * DIMS),
+               "minmax": "min", "log_to": None}
+    times, finals = [], []
+    for seed in range(trials):
+        model = Model(epoch=STEPS, pop_size=POP)
+        start = time.perf_counter()
+        best = model.solve(problem, seed=seed)
+        times.append(time.perf_counter() - start)
+        finals.append(best.target.fitness)
+    return {"seconds_per_trial": float(np.median(times)), "median_final": float(np.median(finals)),
+            "model": f"mealpy.{module}.{cls}"}
+
+
+def run_script(args, timeout: int = 1800) -> dict:
+    """Run ``python ARGS`` to completion; its output, wall seconds and peak memory (wait4)."""
+    import threading
+
+    start = time.perf_counter()
+    proc = subprocess.Popen([sys.executable] + args, cwd=HERE.parent, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    timer = threading.Timer(timeout, proc.kill)
+    timer.start()
+    out = proc.stdout.read()
+    _, status, usage = os.wait4(proc.pid, 0)   # this child's own rusage
+    timer.cancel()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return {"command": "python " + " ".join(args), "output": out.rstrip(),
+            "returncode": proc.returncode, "seconds": time.perf_counter() - start,
+            "peak_mib": usage.ru_maxrss / 1024.0}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(HERE / "RESULTS.md"))
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--skip-mealpy", action="store_true")
+    ap.add_argument("--trials", default=None)
+    ap.add_argument("--mealpy-trials", type=int, default=None)
+    args = ap.parse_args()
+    counts = [int(c) for c in (args.trials or ("50,500" if args.quick else "50,500,5000"))
+              .split(",")]
+    mealpy_trials = args.mealpy_trials or (1 if args.quick else 3)
+    started = time.perf_counter()
+    env = report.environment()
+    command = "python benchmarks/run_all.py" + "".join(
+        f" {a}" for a in sys.argv[1:])
+    lines = ["# jiwoa benchmark results", "",
+             f"Produced by `{command}` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+             f"{' (quick mode: smaller sizes)' if args.quick else ''}.", "",
+             f"jiwoa {env['jiwoa']}, jax {env['jax']}, jaxlib {env['jaxlib']}, numpy "
+             f"{env['numpy']}; {env['device']} x {env['num_devices']}; {os.cpu_count()} CPU "
+             f"cores; {env['platform']}. The machine is shared: every time is a median, "
+             "and ratios are taken between runs of the same process.", ""]
+
+    # 1. algorithms
+    print("algorithms ...", flush=True)
+    algo = {}
+    for name in ALGORITHMS:
+        algo[name] = time_algorithm(name, counts)
+        print(f"  {name}: compile {algo[name]['compile_s']:.1f} s, "
+              + ", ".join(f"{n}: {r['seconds']:.3f} s" for n, r in algo[name]['rows'].items()),
+              flush=True)
+    big = counts[-1]
+    lines += ["## 1. Every algorithm: F1 (30-D), population 30, 500 steps, float32", "",
+              "Compile: seconds to compile the batched program (first trial count). Per trial: "
+              f"wall ms / trial at {big} trials. Scaling: wall time at each count divided by "
+              f"(the {counts[0]}-trial time x count / {counts[0]}) (1.0 = linear; below 1: the "
+              "smaller batch did not fill the machine).", ""]
+    header = ["algorithm", "compile s"] + [f"{n} trials s" for n in counts] + [
+        f"ms / trial @{big}", f"trials / s @{big}"] + [f"scaling {n}" for n in counts[1:]] + [
+        f"median final @{big}"]
+    rows = []
+    for name, res in algo.items():
+        r = res["rows"]
+        base = r[counts[0]]["seconds"] / counts[0]
+        rows.append([name.upper(), f"{res['compile_s']:.1f}"]
+                    + [f"{r[n]['seconds']:.3f}" for n in counts]
+                    + [f"{1e3 * r[big]['seconds'] / big:.3f}", f"{big / r[big]['seconds']:.0f}"]
+                    + [f"{r[n]['seconds'] / (base * n):.2f}" for n in counts[1:]]
+                    + [report.fmt(r[big]["median_final"])])
+    lines += [report.markdown_table(header, rows), ""]
+
+    # 2. mealpy
+    if not args.skip_mealpy:
+        print("mealpy ...", flush=True)
+        mrows = []
+        for name in MEALPY:
+            m = time_mealpy(name, mealpy_trials)
+            if m is None:
+                mrows = None
+                break
+            ours = algo[name]["rows"][big]["seconds"] / big
+            mrows.append([name.upper(), m["model"], f"{m['seconds_per_trial']:.3f}",
+                          f"{1e3 * ours:.3f}", f"{m['seconds_per_trial'] / ours:.0f}x",
+                          report.fmt(m["median_final"]),
+                          report.fmt(algo[name]["rows"][big]["median_final"])])
+            print(f"  {name}: {m['seconds_per_trial']:.3f} s / trial", flush=True)
+        lines += ["## 2. Against mealpy on the same work", ""]
+        if mrows is None:
+            lines += ["mealpy is not installed (`pip install -e '.[bench]'`): not measured.", ""]
+        else:
+            lines += [f"mealpy runs one trial at a time ({mealpy_trials} trials, median s); jiwoa's "
+                      f"time per trial is at {big} trials in one batch. Same function, "
+                      "dimension, population and iterations; the algorithms' internals differ "
+                      "(mealpy's GA and ACO_R are its own variants).", "",
+                      report.markdown_table(["algorithm", "mealpy model", "mealpy s / trial",
+                                             "jiwoa ms / trial", "jiwoa faster by",
+                                             "mealpy median final", "jiwoa median final"],
+                                            mrows), ""]
+
+    # 3. scripts
+    quick = args.quick
+    scripts = [
+        ("Full Table 4.2 (7 algorithms x 9 functions x 50 trials, float64)",
+         ["benchmarks/table42.py"]),
+        ("Warehouse path planning (50 plans per algorithm, pick tasks)",
+         ["benchmarks/plan_warehouse.py", "--repeats", "2" if quick else "5",
+          "--tasks", "20" if quick else "100"]),
+        ("Quadrotor rollouts and their gradient (50 x 20 s at 500 Hz)",
+         ["benchmarks/rollout.py", "--repeats", "3" if quick else "7"]
+         + (["--seconds", "4"] if quick else [])),
+        ("IWOA / WOA throughput, float32 and float64",
+         ["benchmarks/throughput.py", "--trials", "50,450" if quick else "1,50,450,4500",
+          "--repeats", "3", "--mealpy-trials", "1" if quick or args.skip_mealpy else "3"]),
+    ]
+    if quick:
+        scripts = scripts[1:]   # the full table takes about a minute even at its best
+    lines += ["## 3. Benchmark scripts", "",
+              "Each script runs in its own process; peak memory is that process's largest "
+              "resident set (`wait4`'s `ru_maxrss`).", ""]
+    summary = []
+    for title, cmd in scripts:
+        print(f"{cmd[0]} ...", flush=True)
+        res = run_script(cmd)
+        summary.append([title, f"`{res['command']}`", f"{res['seconds']:.0f}",
+                        f"{res['peak_mib']:.0f}",
+                        "ok" if res["returncode"] == 0 else f"exit {res['returncode']}"])
+        lines += [f"### {title}", "", f"`{res['command']}` ({res['seconds']:.0f} s wall "
+                  f"including start-up and compilation):", "", "```", res["output"], "```", ""]
+    lines[lines.index("## 3. Benchmark scripts") + 5:lines.index(
+        "## 3. Benchmark scripts") + 5] = [
+        report.markdown_table(["benchmark", "command", "wall s", "peak MiB",
+                               "status"], summary), ""]
+    lines += [f"Total: {time.perf_counter() - started:.0f} s for this file. Peak resident "
+              f"memory of this process: "
+              f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0:.0f} MiB.", ""]
+    report.atomic_write_text(args.out, "\n".join(lines))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,160 @@
+"""Loss-free runs: a real `jiwoa bench` / `jiwoa plan` process killed (SIGKILL) mid-run and
+started again with the same arguments finishes with the numbers of an uninterrupted run, and
+no output file is ever left half-written."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jiwoa.experiments.bench import run_experiment
+from jiwoa.experiments.config import parse_config
+from jiwoa.experiments.plan import parse_plan, run_plan
+
+BENCH = {"functions": ["F8", "F9"], "algorithms": ["woa", "iwoa", "pso"], "num_trials": 4,
+         "num_steps": 15, "population_size": 8, "reference": "iwoa"}
+SCENE = {"kind": "2d", "lower": [0.0, 0.0], "upper": [20.0, 20.0], "start": [1.0, 1.0],
+         "goal": [19.0, 19.0], "safety_radius": 0.5,
+         "obstacles": [{"shape": "circle", "center": [10.0, 10.0], "radius": 3.0}]}
+PLAN = {"name": "tiny", "algorithms": ["iwoa", "pso", "woa"], "num_trials": 3,
+        "population_size": 10, "num_steps": 12, "num_waypoints": 3, "num_samples": 24,
+        "cost": {"d_min": 1.0}, "scene": SCENE}
+CLI = [sys.executable, "-c", "import sys; from jiwoa.cli import main; sys.exit(main())"]
+
+
+def _toml(d: dict, prefix: str = "") -> str:
+    lines, tables = [], []
+    for k, v in d.items():
+        if isinstance(v, dict) or (isinstance(v, list) and v and isinstance(v[0], dict)):
+            tables.append((k, v))
+        else:
+            lines.append(f"{k} = {json.dumps(v)}")
+    out = "\n".join(lines) + "\n"
+    for k, v in tables:
+        for item in (v if isinstance(v, list) else [v]):
+            out += f"\n[{'[' if isinstance(v, list) else ''}{prefix}{k}" \
+                   f"{']' if isinstance(v, list) else ''}]\n" + _toml(item, f"{prefix}{k}.")
+    return out
+
+
+def _kill_after_first_cell(args, out: Path, timeout: float = 240.0):
+    """Start the CLI, SIGKILL it as soon as its first finished cell file appears."""
+    proc = subprocess.Popen(CLI + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    start = time.monotonic()
+    try:
+        while time.monotonic() - start < timeout:
+            if list((out / "cells").glob("*.npz")) or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        finished_first = proc.poll() is not None
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not finished_first, "the run finished before it could be killed: enlarge it"
+    assert proc.returncode == -signal.SIGKILL
+
+
+def _assert_whole(out: Path):
+    """Every output file present is complete (atomic writes: a temporary name, then rename)."""
+    for path in out.rglob("*"):
+        if path.suffix == ".json":
+            json.loads(path.read_text())
+        elif path.suffix == ".npz":
+            with np.load(path) as z:
+                [z[k] for k in z.files]
+        elif path.is_file():
+            assert path.suffix in (".md", ".csv", ".png", ".svg", ".toml"), path
+
+
+TIMING = ("second", "time", "wall", "compile_s", "run_s")
+
+
+def numbers(obj):
+    """``obj`` without its timing fields (wall and compile seconds, throughput)."""
+    if isinstance(obj, dict):
+        return {k: numbers(v) for k, v in obj.items() if not any(t in k for t in TIMING)}
+    if isinstance(obj, list):
+        return [numbers(v) for v in obj]
+    return obj
+
+
+def _assert_provenance(data):
+    """Versions, device, dtype and the resolved config are recorded."""
+    env = data["environment"]
+    assert {"jiwoa", "jax", "jaxlib", "numpy", "device", "num_devices", "x64"} <= set(env)
+    assert data["config"]["dtype"] in ("float32", "float64") and data["config"]["seed"] == 0
+
+
+def _run(args):
+    proc = subprocess.run(CLI + args, capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def test_bench_killed_mid_run_resumes_to_the_uninterrupted_numbers(tmp_path):
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(_toml(BENCH))
+    reference = tmp_path / "reference"
+    run_experiment(parse_config(dict(BENCH), str(cfg)), reference)
+    out = tmp_path / "killed"
+    args = ["bench", "--config", str(cfg), "--out", str(out)]
+    _kill_after_first_cell(args, out)
+    assert not (out / "results.json").exists()
+    _assert_whole(out)
+    _run(args)
+    _assert_whole(out)
+    got = json.loads((out / "results.json").read_text())
+    want = json.loads((reference / "results.json").read_text())
+    assert got["groups_resumed"] >= 1
+    assert numbers(got["cells"]) == numbers(want["cells"])   # bit for bit
+    _assert_provenance(got)
+    assert got["friedman"] == want["friedman"] and got["config"] == want["config"]
+
+
+def test_plan_killed_mid_run_resumes_to_the_uninterrupted_numbers(tmp_path):
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(_toml(PLAN))
+    reference = tmp_path / "reference"
+    run_plan(parse_plan(dict(PLAN), str(cfg)), reference)
+    out = tmp_path / "killed"
+    args = ["plan", "--config", str(cfg), "--out", str(out)]
+    _kill_after_first_cell(args, out)
+    assert not (out / "plan.json").exists()
+    _assert_whole(out)
+    _run(args)
+    _assert_whole(out)
+    got = json.loads((out / "plan.json").read_text())
+    want = json.loads((reference / "plan.json").read_text())
+    assert numbers(got["algorithms"]) == numbers(want["algorithms"])   # bit for bit
+    assert numbers(got["summary"]) == numbers(want["summary"])
+    _assert_provenance(got)
+
+
+@pytest.mark.parametrize("what", ["bench", "plan"])
+def test_force_reruns_from_scratch(tmp_path, what):
+    # --force ignores finished cells (the in-process runners, same code path as the CLI)
+    if what == "bench":
+        config, out = parse_config(dict(BENCH, algorithms=["woa"], reference="woa"),
+                                   "small.toml"), tmp_path
+        run_experiment(config, out)
+        run_experiment(config, out, force=True)
+        assert json.loads((out / "results.json").read_text())["groups_resumed"] == 0
+    else:
+        study = parse_plan(dict(PLAN, algorithms=["pso"], reference="pso"), "tiny.toml")
+        run_plan(study, tmp_path)
+        cell = next((tmp_path / "cells").glob("*.npz"))
+        before = cell.stat().st_mtime_ns
+        run_plan(study, tmp_path)   # resumed: the cell file is not rewritten
+        assert cell.stat().st_mtime_ns == before
+        time.sleep(0.01)
+        run_plan(study, tmp_path, force=True)
+        assert cell.stat().st_mtime_ns != before
