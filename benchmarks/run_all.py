@@ -7,7 +7,8 @@ Sections (each measured in this run, on this machine):
 
 1. **Algorithms** (in this process): every population algorithm on F1 (30-D sphere, population
    30, 500 steps, float32, ``diagnostics=False`` where the algorithm has it): compile seconds,
-   then the median wall time of 3 executions at each ``--trials`` count, milliseconds per trial
+   then (after a warm-up) the median wall time of 3 executions at each ``--trials`` count (one
+   at 5,000 trials and more), milliseconds per trial
    and trials per second. Wall time should grow linearly with the trial count once the batch
    fills the machine; the table prints the ratio of each step to the linear prediction.
 2. **mealpy** (when installed: ``pip install -e '.[bench]'``): WOA, PSO, GA, ABC and ACO_R
@@ -68,7 +69,7 @@ def time_algorithm(name: str, counts, repeats: int = 3) -> dict:
             compile_s = time.perf_counter() - start
         state, _ = jax.block_until_ready(compiled(keys, problem, params))   # warm-up
         times = []
-        for _ in range(repeats):
+        for _ in range(repeats if n < 5000 else 1):   # one timed run of the largest batches
             start = time.perf_counter()
             jax.block_until_ready(compiled(keys, problem, params))
             times.append(time.perf_counter() - start)
@@ -220,19 +221,18 @@ def main() -> None:
     lines += ["## 3. Benchmark scripts", "",
               "Each script runs in its own process; peak memory is that process's largest "
               "resident set (`wait4`'s `ru_maxrss`).", ""]
-    summary = []
+    summary, sections = [], []
     for title, cmd in scripts:
         print(f"{cmd[0]} ...", flush=True)
         res = run_script(cmd)
         summary.append([title, f"`{res['command']}`", f"{res['seconds']:.0f}",
                         f"{res['peak_mib']:.0f}",
                         "ok" if res["returncode"] == 0 else f"exit {res['returncode']}"])
-        lines += [f"### {title}", "", f"`{res['command']}` ({res['seconds']:.0f} s wall "
-                  f"including start-up and compilation):", "", "```", res["output"], "```", ""]
-    lines[lines.index("## 3. Benchmark scripts") + 5:lines.index(
-        "## 3. Benchmark scripts") + 5] = [
-        report.markdown_table(["benchmark", "command", "wall s", "peak MiB",
-                               "status"], summary), ""]
+        sections += [f"### {title}", "", f"`{res['command']}` ({res['seconds']:.0f} s wall "
+                     f"including start-up and compilation):", "", "```", res["output"], "```",
+                     ""]
+    lines += [report.markdown_table(["benchmark", "command", "wall s", "peak MiB", "status"],
+                                    summary), ""] + sections
     lines += [f"Total: {time.perf_counter() - started:.0f} s for this file. Peak resident "
               f"memory of this process: "
               f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0:.0f} MiB.", ""]
