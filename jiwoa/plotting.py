@@ -63,9 +63,7 @@ def convergence_figure(path: str | Path, panels: Mapping[str, Mapping[str, dict]
         fig.suptitle(title)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save_atomic(fig, path)   # (closes the figure)
 
 
 def sweep_figure(path: str | Path, values: Sequence[float], mean_rank: Sequence[float],
@@ -78,9 +76,7 @@ def sweep_figure(path: str | Path, values: Sequence[float], mean_rank: Sequence[
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save_atomic(fig, path)   # (closes the figure)
 
 
 def box_figure(path: str | Path, panels: Mapping[str, Mapping[str, Sequence[float]]],
@@ -104,9 +100,7 @@ def box_figure(path: str | Path, panels: Mapping[str, Mapping[str, Sequence[floa
         fig.suptitle(title)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save_atomic(fig, path)   # (closes the figure)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -50,7 +50,8 @@ def _kill_after_first_cell(args, out: Path, timeout: float = 240.0):
     start = time.monotonic()
     try:
         while time.monotonic() - start < timeout:
-            if list((out / "cells").glob("*.npz")) or proc.poll() is not None:
+            done = [p for p in (out / "cells").glob("*.npz") if not p.name.startswith(".")]
+            if done or proc.poll() is not None:
                 break
             time.sleep(0.05)
         finished_first = proc.poll() is not None
@@ -64,8 +65,11 @@ def _kill_after_first_cell(args, out: Path, timeout: float = 240.0):
 
 
 def _assert_whole(out: Path):
-    """Every output file present is complete (atomic writes: a temporary name, then rename)."""
+    """Every output file present is complete (atomic writes: a temporary name, then rename).
+    Temporaries (".name.XXXX.ext") that a kill left behind are never read: skipped."""
     for path in out.rglob("*"):
+        if path.name.startswith("."):
+            continue
         if path.suffix == ".json":
             json.loads(path.read_text())
         elif path.suffix == ".npz":
