@@ -15,8 +15,8 @@ Sections (each measured in this run, on this machine):
    (``OriginalWOA``, ``OriginalPSO``, ``BaseGA``, ``OriginalABC``, ``OriginalACOR``) on the same
    work, one trial at a time, ``--mealpy-trials`` trials each; the ratio is mealpy's median
    seconds per trial over jiwoa's at the largest trial count.
-3. **Scripts** (each in a subprocess, its peak resident memory read from ``wait4``): the full
-   Table 4.2 (``table42.py``), warehouse path planning (``plan_warehouse.py``), the quadrotor
+3. **Scripts** (each in a subprocess, its peak resident memory read from its own ``VmHWM``):
+   the full Table 4.2 (``table42.py``), warehouse path planning (``plan_warehouse.py``), the quadrotor
    rollouts and their gradient (``rollout.py``) and IWOA/WOA throughput in float32 and float64
    (``throughput.py``); their output is quoted whole.
 
@@ -39,15 +39,13 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
 
 import jiwoa  # noqa: E402
 from jiwoa import core, report  # noqa: E402
+from throughput import MEALPY, POP, STEPS, time_mealpy_model  # noqa: E402  (same work)
 
-POP, DIMS, STEPS = 30, 30, 500
 ALGORITHMS = ("iwoa", "woa", "pso", "ga", "abc", "aco", "iabc", "iga")
-MEALPY = {"woa": ("swarm_based.WOA", "OriginalWOA"), "pso": ("swarm_based.PSO", "OriginalPSO"),
-          "ga": ("evolutionary_based.GA", "BaseGA"), "abc": ("swarm_based.ABC", "OriginalABC"),
-          "aco": ("swarm_based.ACOR", "OriginalACOR")}
 
 
 def _build(name: str):
@@ -78,48 +76,51 @@ def time_algorithm(name: str, counts, repeats: int = 3) -> dict:
     return {"compile_s": compile_s, "rows": rows}
 
 
-def time_mealpy(name: str, trials: int):
+PEAK = "__jiwoa_peak_kib__"
+# Runs a benchmark script and, at its exit, prints the high-water mark of its resident set.
+# VmHWM belongs to the process's own address space (new at exec), unlike ru_maxrss, which
+# Linux carries over from the forking parent (every child would report this process's peak).
+LAUNCHER = (
+    "import atexit, runpy, sys\n"
+    "def peak():\n"
+    "    for line in open('/proc/self/status'):\n"
+    "        if line.startswith('VmHWM:'):\n"
+    f"            print('{PEAK}', line.split()[1], flush=True)\n"
+    "atexit.register(peak)\n"
+    "sys.argv = sys.argv[1:]\n"
+    "runpy.run_path(sys.argv[0], run_name='__main__')\n")
+
+
+def _self_peak_mib() -> float:
     try:
-        import importlib
-
-        from mealpy import FloatVar
-        module, cls = MEALPY[name]
-        Model = getattr(importlib.import_module(f"mealpy.{module}"), cls)
-    except ImportError:
-        return None
-
-    def sphere(x):
-        return float(np.sum(x * x))
-
-    problem = {"obj_func": sphere, "bounds": FloatVar(lb=[-100.0] * DIMS, ub=[100.0] * DIMS),
-               "minmax": "min", "log_to": None}
-    times, finals = [], []
-    for seed in range(trials):
-        model = Model(epoch=STEPS, pop_size=POP)
-        start = time.perf_counter()
-        best = model.solve(problem, seed=seed)
-        times.append(time.perf_counter() - start)
-        finals.append(best.target.fitness)
-    return {"seconds_per_trial": float(np.median(times)), "median_final": float(np.median(finals)),
-            "model": f"mealpy.{module}.{cls}"}
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def run_script(args, timeout: int = 1800) -> dict:
-    """Run ``python ARGS`` to completion; its output, wall seconds and peak memory (wait4)."""
-    import threading
-
+    """Run ``python ARGS`` to completion; its output, wall seconds and peak resident MiB."""
     start = time.perf_counter()
-    proc = subprocess.Popen([sys.executable] + args, cwd=HERE.parent, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    timer = threading.Timer(timeout, proc.kill)
-    timer.start()
-    out = proc.stdout.read()
-    _, status, usage = os.wait4(proc.pid, 0)   # this child's own rusage
-    timer.cancel()
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    return {"command": "python " + " ".join(args), "output": out.rstrip(),
-            "returncode": proc.returncode, "seconds": time.perf_counter() - start,
-            "peak_mib": usage.ru_maxrss / 1024.0}
+    try:
+        proc = subprocess.run([sys.executable, "-c", LAUNCHER] + args, cwd=HERE.parent,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              timeout=timeout)
+        out, code = proc.stdout, proc.returncode
+    except subprocess.TimeoutExpired as err:
+        out, code = (err.stdout or "") + f"\n(killed after {timeout} s)", "timeout"
+        out = out if isinstance(out, str) else out.decode()
+    peak = None
+    kept = []
+    for line in out.splitlines():
+        if line.startswith(PEAK):
+            peak = int(line.split()[1]) / 1024.0
+        else:
+            kept.append(line)
+    return {"command": "python " + " ".join(args), "output": "\n".join(kept).rstrip(),
+            "returncode": code, "seconds": time.perf_counter() - start, "peak_mib": peak}
 
 
 def main() -> None:
@@ -178,7 +179,7 @@ def main() -> None:
         print("mealpy ...", flush=True)
         mrows = []
         for name in MEALPY:
-            m = time_mealpy(name, mealpy_trials)
+            m = time_mealpy_model(name, mealpy_trials)
             if m is None:
                 mrows = None
                 break
@@ -220,13 +221,13 @@ def main() -> None:
         scripts = scripts[1:]   # the full table takes about a minute even at its best
     lines += ["## 3. Benchmark scripts", "",
               "Each script runs in its own process; peak memory is that process's largest "
-              "resident set (`wait4`'s `ru_maxrss`).", ""]
+              "resident set (`VmHWM` of `/proc/<pid>/status`, read as it exits).", ""]
     summary, sections = [], []
     for title, cmd in scripts:
         print(f"{cmd[0]} ...", flush=True)
         res = run_script(cmd)
         summary.append([title, f"`{res['command']}`", f"{res['seconds']:.0f}",
-                        f"{res['peak_mib']:.0f}",
+                        "-" if res["peak_mib"] is None else f"{res['peak_mib']:.0f}",
                         "ok" if res["returncode"] == 0 else f"exit {res['returncode']}"])
         sections += [f"### {title}", "", f"`{res['command']}` ({res['seconds']:.0f} s wall "
                      f"including start-up and compilation):", "", "```", res["output"], "```",
@@ -234,8 +235,7 @@ def main() -> None:
     lines += [report.markdown_table(["benchmark", "command", "wall s", "peak MiB", "status"],
                                     summary), ""] + sections
     lines += [f"Total: {time.perf_counter() - started:.0f} s for this file. Peak resident "
-              f"memory of this process: "
-              f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0:.0f} MiB.", ""]
+              f"memory of this process (section 1 and 2): {_self_peak_mib():.0f} MiB.", ""]
     report.atomic_write_text(args.out, "\n".join(lines))
     print(f"wrote {args.out}")
 

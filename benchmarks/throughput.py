@@ -48,9 +48,21 @@ def time_jiwoa(name: str, num_trials: int, dtype: str, repeats: int, diagnostics
     return compile_s, float(np.median(times)), best
 
 
-def time_mealpy(num_trials: int):
+# mealpy's model of each algorithm (module under mealpy., class); same work as jiwoa's F1 runs
+MEALPY = {"woa": ("swarm_based.WOA", "OriginalWOA"), "pso": ("swarm_based.PSO", "OriginalPSO"),
+          "ga": ("evolutionary_based.GA", "BaseGA"), "abc": ("swarm_based.ABC", "OriginalABC"),
+          "aco": ("swarm_based.ACOR", "OriginalACOR")}
+
+
+def time_mealpy_model(name: str, num_trials: int):
+    """mealpy's ``name`` on F1 (30-D, population 30, 500 epochs), one trial at a time:
+    ``{"seconds_per_trial", "median_final", "model"}`` (medians), or None without mealpy."""
     try:
-        from mealpy import WOA, FloatVar
+        import importlib
+
+        from mealpy import FloatVar
+        module, cls = MEALPY[name]
+        Model = getattr(importlib.import_module(f"mealpy.{module}"), cls)
     except ImportError:
         return None
 
@@ -61,12 +73,18 @@ def time_mealpy(num_trials: int):
                "minmax": "min", "log_to": None}
     times, finals = [], []
     for seed in range(num_trials):
-        model = WOA.OriginalWOA(epoch=STEPS, pop_size=POP)
+        model = Model(epoch=STEPS, pop_size=POP)
         start = time.perf_counter()
         best = model.solve(problem, seed=seed)
         times.append(time.perf_counter() - start)
         finals.append(best.target.fitness)
-    return float(np.median(times)), float(np.median(finals))
+    return {"seconds_per_trial": float(np.median(times)),
+            "median_final": float(np.median(finals)), "model": f"mealpy.{module}.{cls}"}
+
+
+def time_mealpy(num_trials: int):
+    res = time_mealpy_model("woa", num_trials)
+    return None if res is None else (res["seconds_per_trial"], res["median_final"])
 
 
 def main():

@@ -104,43 +104,40 @@ def _run(args):
     assert proc.returncode == 0, proc.stderr[-3000:]
 
 
-def test_bench_killed_mid_run_resumes_to_the_uninterrupted_numbers(tmp_path):
-    cfg = tmp_path / "small.toml"
-    cfg.write_text(_toml(BENCH))
+def _killed_then_resumed(tmp_path, command, raw, run_reference, output):
+    """Run ``raw`` in-process (the reference), then as a CLI subprocess killed after its first
+    cell and started again; returns (resumed output, reference output) as dicts."""
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(_toml(raw))
     reference = tmp_path / "reference"
-    run_experiment(parse_config(dict(BENCH), str(cfg)), reference)
+    run_reference(str(cfg), reference)
     out = tmp_path / "killed"
-    args = ["bench", "--config", str(cfg), "--out", str(out)]
+    args = [command, "--config", str(cfg), "--out", str(out)]
     _kill_after_first_cell(args, out)
-    assert not (out / "results.json").exists()
+    assert not (out / output).exists()
     _assert_whole(out)
     _run(args)
     _assert_whole(out)
-    got = json.loads((out / "results.json").read_text())
-    want = json.loads((reference / "results.json").read_text())
+    got = json.loads((out / output).read_text())
+    _assert_provenance(got)
+    return got, json.loads((reference / output).read_text())
+
+
+def test_bench_killed_mid_run_resumes_to_the_uninterrupted_numbers(tmp_path):
+    got, want = _killed_then_resumed(
+        tmp_path, "bench", BENCH,
+        lambda cfg, out: run_experiment(parse_config(dict(BENCH), cfg), out), "results.json")
     assert got["groups_resumed"] >= 1
     assert numbers(got["cells"]) == numbers(want["cells"])   # bit for bit
-    _assert_provenance(got)
     assert got["friedman"] == want["friedman"] and got["config"] == want["config"]
 
 
 def test_plan_killed_mid_run_resumes_to_the_uninterrupted_numbers(tmp_path):
-    cfg = tmp_path / "tiny.toml"
-    cfg.write_text(_toml(PLAN))
-    reference = tmp_path / "reference"
-    run_plan(parse_plan(dict(PLAN), str(cfg)), reference)
-    out = tmp_path / "killed"
-    args = ["plan", "--config", str(cfg), "--out", str(out)]
-    _kill_after_first_cell(args, out)
-    assert not (out / "plan.json").exists()
-    _assert_whole(out)
-    _run(args)
-    _assert_whole(out)
-    got = json.loads((out / "plan.json").read_text())
-    want = json.loads((reference / "plan.json").read_text())
+    got, want = _killed_then_resumed(
+        tmp_path, "plan", PLAN, lambda cfg, out: run_plan(parse_plan(dict(PLAN), cfg), out),
+        "plan.json")
     assert numbers(got["algorithms"]) == numbers(want["algorithms"])   # bit for bit
     assert numbers(got["summary"]) == numbers(want["summary"])
-    _assert_provenance(got)
 
 
 @pytest.mark.parametrize("what", ["bench", "plan"])
