@@ -359,11 +359,17 @@ def as_key(key_or_seed: Any) -> jax.Array:
     )
 
 
-def trial_keys(key_or_seed: Any, num_trials: int) -> jax.Array:
-    """Keys of trials ``0..num_trials-1``: trial ``i`` gets ``fold_in(key, i)``."""
+def check_num_trials(num_trials: Any) -> int:
+    """ValueError naming the range unless ``num_trials`` is an integer in [1, MAX_TRIALS]."""
     if not _is_int(num_trials) or not 1 <= num_trials <= MAX_TRIALS:
         raise ValueError(f"num_trials must be an integer in [1, {MAX_TRIALS}] (>= 1); got "
                          f"{num_trials!r}")
+    return int(num_trials)
+
+
+def trial_keys(key_or_seed: Any, num_trials: int) -> jax.Array:
+    """Keys of trials ``0..num_trials-1``: trial ``i`` gets ``fold_in(key, i)``."""
+    check_num_trials(num_trials)
     key = as_key(key_or_seed)
     return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(num_trials, dtype=jnp.uint32))
 
@@ -417,9 +423,8 @@ def run_trials(
       ``(final_state, trace)``, each leaf with a leading ``[num_trials]`` axis.
     """
     from jiwoa import sharding
-    trial_keys(key, num_trials)  # validates num_trials and the key before anything else
+    keys = sharding.trial_keys(key, num_trials, devices)  # validates num_trials and the key
     problem, params = prepare(optimizer, problem, params, dtype)
-    keys = sharding.trial_keys(key, num_trials, devices)
     return sharding.take(_run_batch_jit(optimizer, keys, problem, params), num_trials)
 
 

@@ -78,8 +78,8 @@ def trial_keys(key_or_seed: Any, num_trials: int,
     from jiwoa import core  # (core imports this module)
     devices = trial_devices(devices)
     if len(devices) == 1:
-        return core.trial_keys(key_or_seed, num_trials)
-    padded = padded_count(num_trials, len(devices))
+        return core.trial_keys(key_or_seed, num_trials)   # (validates num_trials and the key)
+    padded = padded_count(core.check_num_trials(num_trials), len(devices))
     keys = core.trial_keys(key_or_seed, padded)
     sharding = NamedSharding(trial_mesh(devices), PartitionSpec(TRIALS))
     data = np.asarray(jax.random.key_data(keys))

@@ -66,7 +66,8 @@ def _kill_after_first_cell(args, out: Path, timeout: float = 240.0):
 
 def _assert_whole(out: Path):
     """Every output file present is complete (atomic writes: a temporary name, then rename).
-    Temporaries (".name.XXXX.ext") that a kill left behind are never read: skipped."""
+    A temporary (".name.XXXX.ext") that a kill left behind is not an output: no reader ever
+    opens it, so it is not checked; every named output must load whole."""
     for path in out.rglob("*"):
         if path.name.startswith("."):
             continue

@@ -49,6 +49,24 @@ def mean_rms_error(vehicle: VehicleParams, gains: Gains, references: Reference,
     return float(jnp.mean(f(references)))
 
 
+def _adam(loss, x0, learning_rate, steps: int):
+    """``steps`` Adam steps on ``loss`` from ``x0`` as ONE compiled ``lax.scan`` (no host
+    round-trip per step); non-finite gradient entries are zeroed. Returns the final point
+    and the loss before each step ``[steps]``."""
+    opt = optax.adam(learning_rate)
+
+    def step(carry, _):
+        x, state = carry
+        value, grad = jax.value_and_grad(loss)(x)
+        grad = jnp.where(jnp.isfinite(grad), grad, 0.0)
+        upd, state = opt.update(grad, state, x)
+        return (optax.apply_updates(x, upd), state), value
+
+    run = jax.jit(lambda x: jax.lax.scan(step, (x, opt.init(x)), None, length=steps))
+    (x, _), history = run(x0)
+    return x, np.asarray(history)
+
+
 def _with(gains: Gains, fields, logs):
     return gains._replace(**{k: jnp.exp(v) for k, v in zip(fields, logs)})
 
@@ -70,21 +88,8 @@ def tune_gains(vehicle: VehicleParams, references: Reference, *, dt: float,
         g = _with(base, fields, logs)
         return jnp.mean(jax.vmap(lambda r: _rms(vehicle, g, r, dt, True))(references))
 
-    opt = optax.adam(learning_rate)
-    state = opt.init(logs)
-
-    @jax.jit
-    def update(logs, state):
-        value, grad = jax.value_and_grad(loss)(logs)
-        grad = jnp.where(jnp.isfinite(grad), grad, 0.0)
-        upd, state = opt.update(grad, state, logs)
-        return optax.apply_updates(logs, upd), state, value
-
-    history = []
-    for _ in range(steps):
-        logs, state, value = update(logs, state)
-        history.append(float(value))
-    return _with(base, fields, logs), np.asarray(history)
+    logs, history = _adam(loss, logs, learning_rate, steps)
+    return _with(base, fields, logs), history
 
 
 def polish_path(x0, scene, cost, config, vehicle: VehicleParams, gains: Gains = Gains(), *,
@@ -97,6 +102,8 @@ def polish_path(x0, scene, cost, config, vehicle: VehicleParams, gains: Gains = 
     dict: ``x`` (polished), ``history`` (loss per step), ``before`` / ``after`` (path terms as
     floats and the flown RMS error).
     """
+    if not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"steps must be an integer >= 1; got {steps!r}")
     x0 = jnp.asarray(x0, scene.lower.dtype)
     lr = learning_rate if learning_rate is not None else 0.002 * float(
         jnp.max(scene.upper - scene.lower))
@@ -111,16 +118,6 @@ def polish_path(x0, scene, cost, config, vehicle: VehicleParams, gains: Gains = 
     def loss(x):
         return evaluate(x, scene, cost, config).cost + weight * flown_rms(x)
 
-    opt = optax.adam(lr)
-    state = opt.init(x0)
-
-    @jax.jit
-    def update(x, state):
-        value, grad = jax.value_and_grad(loss)(x)
-        grad = jnp.where(jnp.isfinite(grad), grad, 0.0)
-        upd, state = opt.update(grad, state, x)
-        return optax.apply_updates(x, upd), state, value
-
     score = jax.jit(lambda x: (evaluate(x, scene, cost, config), flown_rms(x)))
 
     def summary(x):
@@ -130,9 +127,6 @@ def polish_path(x0, scene, cost, config, vehicle: VehicleParams, gains: Gains = 
                 "max_turn": float(terms.max_turn), "flown_rms_error": float(rms)}
 
     before = summary(x0)
-    x, history = x0, []
-    for _ in range(steps):
-        x, state, value = update(x, state)
-        history.append(float(value))
+    x, history = _adam(loss, x0, lr, steps)
     return {"x": np.asarray(x), "history": np.asarray(history), "before": before,
             "after": summary(x)}

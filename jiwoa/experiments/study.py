@@ -90,7 +90,6 @@ def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
     """Run ``num_trials`` trials of ``arm`` on problem ``problem_name`` as one batch."""
     optimizer, params = arm.build(population_size, num_steps)
     problem = problems.get(problem_name)
-    core.trial_keys(seed, num_trials)  # validation
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
     compiled, compile_s = _compiled_batch(optimizer, keys, prepared, params)
@@ -151,7 +150,6 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
     problem_list = tuple(problems.stack(g).with_dtype(dt) if len(g) > 1
                          else core.prepare(optimizer, problems.get(g[0]), params, dtype)[0]
                          for g in groups)
-    core.trial_keys(seed, num_trials)  # validation
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     start = time.perf_counter()
     compiled = _run_problems_jit.lower(optimizer, stacked, keys, problem_list, params).compile()
@@ -228,7 +226,6 @@ def sweep_param(arm: Arm, problem_name: str, param: str, values: Iterable[float]
         if check is not None:
             check(params._replace(**{param: float(v)}))
     problem = problems.get(problem_name)
-    core.trial_keys(seed, num_trials)  # validation
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
     grid = jnp.asarray(values, prepared.dtype)

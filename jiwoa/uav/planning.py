@@ -116,8 +116,7 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
     spec = algorithms.get(algorithm)
     optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
     problem = path_problem(scene, config, cost)
-    core.trial_keys(seed, _trials(num_trials))  # validation
-    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
+    keys = sharding.trial_keys(seed, _trials(num_trials))  # over every device, padded
     problem, params = core.prepare(optimizer, problem, params, dtype)
     t0 = time.perf_counter()
     compiled = _plan_program_jit.lower(optimizer, keys, problem, params, config).compile()
