@@ -11,13 +11,16 @@ The public API, re-exported::
     jiwoa.problems.names() / .get(name)
     jiwoa.chaos.tent(key, shape)
     jiwoa.schedules
+    jiwoa.enable_compilation_cache(path=None)               # keep compiled programs on disk
 """
 
-from jiwoa import algorithms, chaos, problems, schedules
+from jiwoa import algorithms, chaos, compilation, problems, schedules
+from jiwoa.compilation import enable_compilation_cache
 from jiwoa.core import (MinimizeResult, Optimizer, Problem, Trace, minimize, run, run_trials,
                         trial_keys)
 
 __version__ = "0.1.0"
 
 __all__ = ["MinimizeResult", "Optimizer", "Problem", "Trace", "minimize", "run", "run_trials",
-           "trial_keys", "algorithms", "chaos", "problems", "schedules", "__version__"]
+           "trial_keys", "algorithms", "chaos", "compilation", "problems", "schedules",
+           "enable_compilation_cache", "__version__"]

@@ -1,13 +1,16 @@
 """Command line: ``jiwoa reproduce --out DIR [--quick]``, ``jiwoa bench --config FILE --out DIR``,
-``jiwoa plan --config FILE --out DIR``.
+``jiwoa plan --config FILE --out DIR``, ``jiwoa cache [--clear]``.
 
 Each command writes only into ``--out DIR`` (created if needed). float64 is switched on before
-any array exists when the run asks for it.
+any array exists when the run asks for it. Compiled programs are kept in the persistent
+compilation cache (:mod:`jiwoa.compilation`; ``--no-cache`` or ``JIWOA_CACHE_DIR=off`` turns it
+off), and ``--compile auto|fast|full`` picks the XLA optimisation level.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -35,6 +38,17 @@ def _positive(text: str) -> int:
     return value
 
 
+def _common(parser: argparse.ArgumentParser, *, file_key: bool = True) -> None:
+    where = " (default: the file's `compile` key, else auto)" if file_key else " (default: auto)"
+    parser.add_argument("--compile", choices=("auto", "fast", "full"), default=None,
+                        help="XLA optimisation level: fast (2) compiles about 2.5x faster, full "
+                             "(3) runs 8-20%% faster, auto picks full for batches expected to "
+                             "run for 2 s or more" + where)
+    parser.add_argument("--no-cache", action="store_true",
+                        help="do not read or write the persistent compilation cache "
+                             "(JIWOA_CACHE_DIR=off does the same; JIWOA_CACHE_DIR=PATH moves it)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jiwoa", description=(
         "Batched JAX whale optimisation: reproduce the IWOA paper's studies."))
@@ -57,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--plan-trials", type=_positive, help="trials per path planner")
     rep.add_argument("--float32", action="store_true", help="run in float32 instead of float64")
     rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument("--force", action="store_true",
+                     help="recompute every group instead of resuming from an earlier run in "
+                          "--out")
+    _common(rep, file_key=False)
 
     bench = sub.add_parser("bench", help="run a benchmark experiment file (configs/*.toml)")
     bench.add_argument("--config", required=True, help="experiment TOML file")
@@ -65,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="rerun every group instead of resuming from DIR/cells")
     bench.add_argument("--trials", type=_positive, help="override num_trials")
     bench.add_argument("--steps", type=_positive, help="override num_steps")
+    _common(bench)
 
     plan = sub.add_parser("plan", help="run a UAV path-planning study (configs/plan_*.toml)")
     plan.add_argument("--config", required=True, help="plan file (TOML)")
@@ -73,7 +92,58 @@ def build_parser() -> argparse.ArgumentParser:
                       help="rerun every algorithm instead of resuming from DIR/cells")
     plan.add_argument("--trials", type=_positive, help="override num_trials")
     plan.add_argument("--steps", type=_positive, help="override num_steps")
+    _common(plan)
+
+    cache = sub.add_parser("cache", help="where the persistent compilation cache is, its size")
+    cache.add_argument("--clear", action="store_true", help="delete every cached program")
     return parser
+
+
+class _Progress:
+    """A progress bar with a total and an ETA over the steps of a run; its postfix says what
+    the step is doing: compiling, loaded from the cache, running."""
+
+    def __init__(self, desc: str, total: int):
+        from tqdm import tqdm
+        self.bar = tqdm(total=total, desc=desc, unit="step", file=sys.stderr,
+                        dynamic_ncols=True)
+        self.label = ""
+        self.started = False
+
+    def step(self, label: str) -> None:
+        """A new step begins (the previous one is done)."""
+        if self.started:
+            self.bar.update(1)
+        self.started = True
+        self.label = label
+        self.bar.set_postfix_str(label)
+
+    def compile_hook(self, what: str, info) -> None:
+        from jiwoa import compilation
+        if info is None:
+            text = f"{self.label}: compiling {what}"
+        elif info.source == "cache":
+            text = f"{self.label}: loaded from cache in {info.seconds:.1f} s, running"
+        else:
+            text = (f"{self.label}: compiled in {info.seconds:.1f} s "
+                    f"({compilation.level_name(info.level)}), running")
+        self.bar.set_postfix_str(text)
+
+    def close(self) -> None:
+        if self.started:
+            self.bar.update(max(self.bar.total - self.bar.n, 0) if self.bar.total else 1)
+        self.bar.close()
+
+
+def _cache_setup(args) -> None:
+    """Turn on the persistent compilation cache unless --no-cache (or JIWOA_CACHE_DIR=off)."""
+    if getattr(args, "no_cache", False):
+        return
+    from jiwoa import compilation
+    try:
+        compilation.enable_compilation_cache()
+    except ValueError as err:  # an unusable folder: run without the cache, say so
+        print(f"jiwoa: warning: {err}; running without the compilation cache", file=sys.stderr)
 
 
 def _count_overrides(args) -> dict:
@@ -109,17 +179,19 @@ def _bench(args) -> int:
         print(f"jiwoa bench: error: {err}", file=sys.stderr)
         return 2
     config = dataclasses.replace(config, **_count_overrides(args))
-    from tqdm import tqdm
+    if args.compile:
+        config = dataclasses.replace(config, compile=args.compile)
+    _cache_setup(args)
+    from jiwoa import compilation
 
-    bar = tqdm(total=len(config.arms), desc=config.name, unit="algorithm", file=sys.stderr)
-
-    def progress(label: str, done: bool) -> None:
-        bar.set_postfix_str(label)
-        bar.update(1)
-
+    bar = _Progress(config.name, len(config.arms))
     started = time.perf_counter()
-    path = run_experiment(config, args.out, force=args.force, progress=progress)
-    bar.close()
+    try:
+        with compilation.reporter(bar.compile_hook):
+            path = run_experiment(config, args.out, force=args.force,
+                                  progress=lambda label, _resumed: bar.step(label))
+    finally:
+        bar.close()
     print(f"wrote {path} ({time.perf_counter() - started:.1f} s)")
     return 0
 
@@ -135,12 +207,22 @@ def _plan(args) -> int:
         print(f"jiwoa plan: error: {err}", file=sys.stderr)
         return 2
     study = dataclasses.replace(study, **_count_overrides(args))
+    if args.compile:
+        study = dataclasses.replace(study, compile=args.compile)
     if study.dtype == "float64":
         import jax
         jax.config.update("jax_enable_x64", True)
+    _cache_setup(args)
+    from jiwoa import compilation
+    from jiwoa.experiments.plan import count_steps
+
+    bar = _Progress(study.name, count_steps(study))
     started = time.perf_counter()
-    path = run_plan(study, args.out, force=args.force,
-                    progress=lambda label: print(f"{study.name}: {label}", file=sys.stderr))
+    try:
+        with compilation.reporter(bar.compile_hook):
+            path = run_plan(study, args.out, force=args.force, progress=bar.step)
+    finally:
+        bar.close()
     print(f"wrote {path} ({time.perf_counter() - started:.1f} s)")
     return 0
 
@@ -152,12 +234,12 @@ def _reproduce(args) -> int:
 
     if not args.float32:
         jax.config.update("jax_enable_x64", True)  # before any array is created
-    from tqdm import tqdm
-
-    from jiwoa.experiments.reproduce import Settings, reproduce
+    from jiwoa import compilation
+    from jiwoa.experiments.reproduce import Settings, count_steps, reproduce
 
     base = Settings.quick() if args.quick else Settings()
-    overrides = {"seed": args.seed, "dtype": "float32" if args.float32 else "float64"}
+    overrides = {"seed": args.seed, "dtype": "float32" if args.float32 else "float64",
+                 "compile": args.compile or "auto"}
     if args.trials:
         overrides["num_trials"] = args.trials
         overrides["sweep_trials"] = min(base.sweep_trials, args.trials)
@@ -174,22 +256,37 @@ def _reproduce(args) -> int:
     if args.plan_trials:
         overrides["plan_trials"] = args.plan_trials
     settings = dataclasses.replace(base, **overrides)
+    _cache_setup(args)
     started = time.perf_counter()
-    bar = tqdm(desc="reproduce", unit="batch", file=sys.stderr)
-
-    def progress(label: str) -> None:
-        bar.set_postfix_str(label)
-        bar.update(1)
-
-    path = reproduce(args.out, settings, progress)
-    bar.close()
+    bar = _Progress("reproduce", count_steps(settings))
+    try:
+        with compilation.reporter(bar.compile_hook):
+            path = reproduce(args.out, settings, bar.step, force=args.force)
+    finally:
+        bar.close()
     print(f"wrote {path} ({time.perf_counter() - started:.1f} s)")
+    return 0
+
+
+def _cache(args) -> int:
+    from jiwoa import compilation
+
+    path = compilation.default_cache_dir()
+    if path is None:
+        print(f"the compilation cache is off ({compilation.ENV_DIR}="
+              f"{os.environ.get(compilation.ENV_DIR)!r})")
+        return 0
+    stats = compilation.clear_cache(path) if args.clear else compilation.cache_stats(path)
+    verb = "deleted" if args.clear else "holds"
+    print(f"{path}: {verb} {stats['entries']} programs, {stats['bytes'] / 2**20:.1f} MiB")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "cache":
+        return _cache(args)
     if args.command == "reproduce":
         return _reproduce(args)
     if args.command == "bench":

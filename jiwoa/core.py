@@ -25,6 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jiwoa import compilation
+
 __all__ = [
     "Problem",
     "Optimizer",
@@ -337,7 +339,15 @@ def _run_batch(optimizer: Optimizer, keys: jax.Array, problem: Problem, params: 
     return jax.vmap(run, in_axes=(None, 0, None, None))(optimizer, keys, problem, params)
 
 
-_run_batch_jit = jax.jit(_run_batch, static_argnums=0)
+# jit(vmap(run)) once per XLA optimisation level (jiwoa.compilation)
+run_batch_program = compilation.Program(_run_batch, static_argnums=0, name="run_trials")
+
+
+def batch_work(optimizer: Optimizer, problem: Problem, num_trials: int) -> float:
+    """Units of work of a batch for ``compilation.choose_level``: trials x steps x population
+    x dimension."""
+    return (float(num_trials) * optimizer.num_steps * optimizer.population_size
+            * problem.num_dims)
 
 
 def as_key(key_or_seed: Any) -> jax.Array:
@@ -367,11 +377,50 @@ def check_num_trials(num_trials: Any) -> int:
     return int(num_trials)
 
 
-def trial_keys(key_or_seed: Any, num_trials: int) -> jax.Array:
-    """Keys of trials ``0..num_trials-1``: trial ``i`` gets ``fold_in(key, i)``."""
+def _threefry2x32_np(k1, k2, x1, x2):
+    """Threefry-2x32, 20 rounds (Salmon et al. 2011; the hash of ``jax.random``), in NumPy
+    uint32 arithmetic (wrapping), vectorised over ``x1``/``x2``."""
+    def rotl(x, d):
+        return (x << np.uint32(d)) | (x >> np.uint32(32 - d))
+
+    ks = (k1, k2, k1 ^ k2 ^ np.uint32(0x1BD11BDA))
+    rotations = ((13, 15, 26, 6), (17, 29, 16, 24))
+    x1, x2 = x1 + ks[0], x2 + ks[1]
+    for block in range(5):
+        for r in rotations[block % 2]:
+            x1 = x1 + x2
+            x2 = rotl(x2, r) ^ x1
+        x1 = x1 + ks[(block + 1) % 3]
+        x2 = x2 + ks[(block + 2) % 3] + np.uint32(block + 1)
+    return x1, x2
+
+
+def trial_key_data(key_or_seed: Any, num_trials: int) -> np.ndarray:
+    """Raw key data ``uint32[num_trials, 2]`` of trials ``0..num_trials-1``: row ``i`` is
+    ``key_data(fold_in(key, i))``, computed on the host.
+
+    ``jax.random.fold_in(key, i)`` for a threefry key is the Threefry-2x32 hash of the counter
+    ``(0, i)`` under the key; evaluating it in NumPy gives the same bits (tested against
+    ``jax.random.fold_in``) without compiling a program for every trial count.
+    """
     check_num_trials(num_trials)
     key = as_key(key_or_seed)
-    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(num_trials, dtype=jnp.uint32))
+    if jax.random.key_impl(key) != jax.random.key_impl(jax.random.key(0)) or key.shape:
+        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(
+            key, jnp.arange(num_trials, dtype=jnp.uint32))
+        return np.asarray(jax.random.key_data(keys))
+    k1, k2 = (np.uint32(v) for v in np.asarray(jax.random.key_data(key), dtype=np.uint32))
+    counter = np.arange(num_trials, dtype=np.uint32)
+    with np.errstate(over="ignore"):
+        y1, y2 = _threefry2x32_np(k1, k2, np.zeros_like(counter), counter)
+    return np.stack([y1, y2], axis=1)
+
+
+def trial_keys(key_or_seed: Any, num_trials: int) -> jax.Array:
+    """Keys of trials ``0..num_trials-1``: trial ``i`` gets ``fold_in(key, i)``."""
+    data = trial_key_data(key_or_seed, num_trials)
+    return jax.random.wrap_key_data(jnp.asarray(data), impl=jax.random.key_impl(
+        as_key(key_or_seed)))
 
 
 def prepare(optimizer: Optimizer, problem: Problem, params: Any = None, dtype: Any = None):
@@ -402,6 +451,7 @@ def run_trials(
     num_trials: int,
     dtype: Any = None,
     devices: Any = None,
+    compile: str = "auto",
 ):
     """``num_trials`` independent trials as one compiled, vmapped call.
 
@@ -418,14 +468,20 @@ def run_trials(
       num_trials: number of trials (the leading axis of every output).
       dtype: "float32" or "float64" (needs x64); default: JAX's default float dtype.
       devices: the devices to split the trials over (default: :func:`jiwoa.sharding.trial_devices`).
+      compile: XLA optimisation level, "auto" (default: "full" for batches expected to run
+        for 2 s or more, else "fast"), "fast" or "full" (:mod:`jiwoa.compilation`). The
+        numbers do not depend on it.
 
     Returns:
       ``(final_state, trace)``, each leaf with a leading ``[num_trials]`` axis.
     """
     from jiwoa import sharding
+    compilation.check_mode(compile)
     keys = sharding.trial_keys(key, num_trials, devices)  # validates num_trials and the key
     problem, params = prepare(optimizer, problem, params, dtype)
-    return sharding.take(_run_batch_jit(optimizer, keys, problem, params), num_trials)
+    level = compilation.choose_level(compile, "population",
+                                     batch_work(optimizer, problem, keys.shape[0]))
+    return sharding.take(run_batch_program(level, optimizer, keys, problem, params), num_trials)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -462,6 +518,7 @@ def minimize(
     num_trials: int = 1,
     seed: int = 0,
     dtype: Any = None,
+    compile: str = "auto",
     **options: Any,
 ) -> MinimizeResult:
     """Minimise ``fun`` over a box with one call.
@@ -475,6 +532,10 @@ def minimize(
       num_trials: independent trials run as one batch; trial ``i`` uses ``fold_in(key(seed), i)``.
       seed: integer seed.
       dtype: "float32" (default unless x64 is on) or "float64" (needs ``JAX_ENABLE_X64=1``).
+      compile: "auto" (default), "fast" or "full": the XLA optimisation level
+        (:mod:`jiwoa.compilation`; "auto" compiles small batches fast and big ones in full).
+        With :func:`jiwoa.enable_compilation_cache` a program compiled once is loaded from
+        disk in later processes.
       **options: the algorithm's config fields (e.g. ``weight="linear"`` for IWOA) and params
         (e.g. ``p_alpha=0.3``); an unknown name raises ValueError listing the accepted ones.
 
@@ -487,6 +548,7 @@ def minimize(
     from jiwoa import algorithms  # late import: algorithms import core
 
     spec = algorithms.get(algorithm)
+    compilation.check_mode(compile)
     try:
         pairs = [tuple(b) for b in bounds]
     except TypeError as err:
@@ -503,7 +565,8 @@ def minimize(
     optimizer, params = spec.build(population_size=population_size, num_steps=num_steps, **options)
     dt = resolve_dtype(dtype)
     problem = Problem(fitness=fun, lower=lower, upper=upper, name=getattr(fun, "__name__", "fun"))
-    state, trace = run_trials(optimizer, seed, problem, params, num_trials=num_trials, dtype=dt)
+    state, trace = run_trials(optimizer, seed, problem, params, num_trials=num_trials, dtype=dt,
+                              compile=compile)
     curve = np.asarray(trace.curve)
     to_np = lambda tree: jax.tree_util.tree_map(np.asarray, tree)  # noqa: E731
     best_position = np.asarray(state.best_position)

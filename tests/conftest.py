@@ -2,8 +2,12 @@
 float32 by default; float64 tests opt in with ``with jax.enable_x64(True):``."""
 
 import os
+import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "")
+# the CLI keeps compiled programs on disk by default: the tests (and the CLI processes they
+# start) use a folder of their own, never the user's cache
+os.environ["JIWOA_CACHE_DIR"] = tempfile.mkdtemp(prefix="jiwoa-test-cache-")
 
 import jax  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402

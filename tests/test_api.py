@@ -48,9 +48,9 @@ def test_minimize_float64():
 
 def _no_compile(fn):
     """Run fn, which must raise, and check that nothing was compiled meanwhile."""
-    before = core._run_batch_jit._cache_size()
+    before = core.run_batch_program.cache_size()
     fn()
-    assert core._run_batch_jit._cache_size() == before
+    assert core.run_batch_program.cache_size() == before
 
 
 @pytest.mark.parametrize("kwargs,match", [

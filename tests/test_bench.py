@@ -19,7 +19,7 @@ BASE = {"functions": ["F8", "F9"], "algorithms": ["woa", "iwoa"], "num_trials": 
 
 
 def _compiles():
-    return core._run_batch_jit._cache_size() + study._run_problems_jit._cache_size()
+    return core.run_batch_program.cache_size() + study.run_problems_program.cache_size()
 
 
 @pytest.mark.parametrize("change,match", [
@@ -95,3 +95,28 @@ def test_run_writes_outputs_and_resumes_with_identical_numbers(tmp_path):
 def test_shipped_configs_are_valid(path):
     config = load_config(path)
     assert config.arms and config.functions
+
+
+def test_compile_level_is_recorded_and_never_mixed_on_resume(tmp_path):
+    """A resumed run never mixes cells compiled at different XLA levels; fast and full give
+    the same numbers to float rounding."""
+    out = tmp_path / "run"
+    fast = parse_config({**BASE, "compile": "fast"}, "small.toml")
+    run_experiment(fast, out)
+    first = json.loads((out / "results.json").read_text())
+    assert first["compile"]["mode"] == "fast"
+    assert first["compile"]["opt_levels"] == {"woa": 2, "iwoa": 2}
+    assert {c["opt_level"] for c in first["cells"]} == {2}
+    full = parse_config({**BASE, "compile": "full"}, "small.toml")
+    run_experiment(full, out)
+    second = json.loads((out / "results.json").read_text())
+    assert second["groups_resumed"] == 0          # recompiled, not loaded from the fast run
+    assert {c["opt_level"] for c in second["cells"]} == {3}
+    np.testing.assert_allclose([c["final"] for c in second["cells"]],
+                               [c["final"] for c in first["cells"]], rtol=1e-5)
+    # "auto" picks fast for this small batch: the full cells are not reused either
+    auto = parse_config(dict(BASE), "small.toml")
+    assert study.arm_level(auto.arms[0], auto.functions, num_trials=4, num_steps=15,
+                           population_size=8) == 2
+    with pytest.raises(ConfigError, match=r"key 'compile' must be one of auto, fast, full"):
+        parse_config({**BASE, "compile": "O3"}, "small.toml")

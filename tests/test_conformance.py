@@ -113,7 +113,7 @@ def test_new_params_reuse_the_compiled_program(name):
     spec = jiwoa.algorithms.get(name)
     opt = optimizer(name)
     jiwoa.run_trials(opt, 0, PROBLEM, num_trials=2)
-    before = core._run_batch_jit._cache_size()
+    before = core.run_batch_program.cache_size()
     defaults = spec.params()
     changed = defaults._replace(**{f: getattr(defaults, f) * 0.5 for f in spec.params_fields
                                    if isinstance(getattr(defaults, f), float)})
@@ -121,7 +121,7 @@ def test_new_params_reuse_the_compiled_program(name):
     a, _ = jiwoa.run_trials(opt, 0, PROBLEM, changed, num_trials=2)
     # a new Optimizer object with an equal config reuses the program too
     b, _ = jiwoa.run_trials(spec.make(POP, STEPS), 0, PROBLEM, changed, num_trials=2)
-    assert core._run_batch_jit._cache_size() == before
+    assert core.run_batch_program.cache_size() == before
     np.testing.assert_array_equal(np.asarray(a.positions), np.asarray(b.positions))
 
 

@@ -86,12 +86,12 @@ NAMES = {"bounds": ("bounds", "lower", "upper"), "population_size": ("population
 @given(hostile=HOSTILE)
 def test_one_hostile_argument_to_minimize_is_named_before_compiling(hostile):
     name, value = hostile
-    before = core._run_batch_jit._cache_size()
+    before = core.run_batch_program.cache_size()
     with pytest.raises((ValueError, TypeError)) as info:
         jiwoa.minimize(sphere, **dict(VALID, **{name: value}))
     assert any(n in str(info.value) for n in NAMES[name]), (name, value, str(info.value))
     assert not type(info.value).__module__.startswith("jax")
-    assert core._run_batch_jit._cache_size() == before   # nothing was compiled
+    assert core.run_batch_program.cache_size() == before   # nothing was compiled
 
 
 BAD_OBJECTIVES = [(lambda x: x * 2.0, "scalar"), (lambda x: (x[0], x[1]), "scalar"),

@@ -23,7 +23,9 @@ and reports (:class:`FlightReport`):
 
 ``feasible`` = reached and not crashed and no collision. Everything is jit/vmap-able: one
 compiled call flies every trial's path (:func:`fly_batch`) or one path under many payloads
-(:func:`payload_sweep`).
+(:func:`payload_sweep`). Each takes ``compile="auto" | "fast" | "full"``, the XLA optimisation
+level (:mod:`jiwoa.compilation`; "auto": full once flights x control steps are expected to run
+for 2 s or more).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jiwoa import compilation
 from jiwoa.dynamics import reference as reference_mod
 from jiwoa.dynamics.rollout import rollout as _rollout
 from jiwoa.dynamics.control import Gains
@@ -153,17 +156,23 @@ def _fly(samples, scene, vehicle, gains, settings: FlightSettings, num_steps: in
     return flight, ref, _report(flight, ref, scene, settings, vehicle)
 
 
-_fly_jit = jax.jit(_fly, static_argnums=(4, 5))
+fly_program = compilation.Program(_fly, static_argnums=(4, 5), name="fly")
+
+
+def _level(compile: str, num_flights: int, num_steps: int) -> int:
+    return compilation.choose_level(compile, "rollout", float(num_flights) * num_steps)
 
 
 def fly(samples, scene: Scene, *, settings: FlightSettings = FlightSettings(),
-        vehicle: VehicleParams | None = None, gains: Gains = Gains(), num_steps: int | None = None):
+        vehicle: VehicleParams | None = None, gains: Gains = Gains(), num_steps: int | None = None,
+        compile: str = "auto"):
     """Fly one planned path ``[M, ndim]`` (scene coordinates): ``(Flight, Reference, report)``."""
+    compilation.check_mode(compile)
     samples = jnp.asarray(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     vehicle = settings.make_vehicle() if vehicle is None else vehicle
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
-    return _fly_jit(samples, scene, vehicle, gains, settings, n)
+    return fly_program(_level(compile, 1, n), samples, scene, vehicle, gains, settings, n)
 
 
 def _check_samples(samples, scene):
@@ -178,18 +187,20 @@ def _fly_reports(samples, scene, vehicle, gains, settings, num_steps):
     return jax.vmap(lambda s: _fly(s, scene, vehicle, gains, settings, num_steps)[2])(samples)
 
 
-_fly_reports_jit = jax.jit(_fly_reports, static_argnums=(4, 5))
+fly_batch_program = compilation.Program(_fly_reports, static_argnums=(4, 5), name="fly_batch")
 
 
 def fly_batch(samples, scene: Scene, *, settings: FlightSettings = FlightSettings(),
               vehicle: VehicleParams | None = None, gains: Gains = Gains(),
-              num_steps: int | None = None) -> FlightReport:
+              num_steps: int | None = None, compile: str = "auto") -> FlightReport:
     """Fly every path of ``samples [B, M, ndim]`` as one compiled call: reports ``[B]``."""
+    compilation.check_mode(compile)
     samples = jnp.asarray(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     vehicle = settings.make_vehicle() if vehicle is None else vehicle
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
-    return _fly_reports_jit(samples, scene, vehicle, gains, settings, n)
+    level = _level(compile, samples.shape[0] if samples.ndim == 3 else 1, n)
+    return fly_batch_program(level, samples, scene, vehicle, gains, settings, n)
 
 
 def _payload_reports(samples, scene, vehicle, gains, settings, num_steps, payloads):
@@ -199,22 +210,26 @@ def _payload_reports(samples, scene, vehicle, gains, settings, num_steps, payloa
     return jax.vmap(one)(payloads)
 
 
-_payload_jit = jax.jit(_payload_reports, static_argnums=(4, 5))
+payload_program = compilation.Program(_payload_reports, static_argnums=(4, 5),
+                                      name="payload_sweep")
 
 
 def payload_sweep(samples, scene: Scene, payloads, *, settings: FlightSettings = FlightSettings(),
-                  gains: Gains = Gains(), num_steps: int | None = None) -> FlightReport:
+                  gains: Gains = Gains(), num_steps: int | None = None,
+                  compile: str = "auto") -> FlightReport:
     """Fly one path with every payload mass (kg) in ``payloads`` (one vmap): reports ``[P]``.
 
     The controller knows the loaded mass (its hover thrust includes the payload): the paper's
     "balanced payload" case. Payloads the rotors cannot lift show up as saturation, large
     tracking errors, or the goal never reached, not as NaN.
     """
+    compilation.check_mode(compile)
     samples = jnp.asarray(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     payloads = np.asarray(payloads, dtype=np.float64)
     if payloads.ndim != 1 or not np.all(np.isfinite(payloads)) or np.any(payloads < 0):
         raise ValueError(f"payloads must be a 1-D list of finite masses >= 0 kg; got {payloads}")
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
-    return _payload_jit(samples, scene, settings.make_vehicle(), gains, settings, n,
-                        jnp.asarray(payloads, scene.lower.dtype))
+    return payload_program(_level(compile, len(payloads), n), samples, scene,
+                           settings.make_vehicle(), gains, settings, n,
+                           jnp.asarray(payloads, scene.lower.dtype))

@@ -21,10 +21,10 @@ from typing import Callable
 import jax
 import numpy as np
 
-from jiwoa import analysis, plotting, problems, report
+from jiwoa import analysis, compilation, plotting, problems, report
 from jiwoa.experiments import tables
 from jiwoa.experiments.config import ExperimentConfig
-from jiwoa.experiments.study import Cell, run_arm
+from jiwoa.experiments.study import Cell, arm_level, run_arm
 
 __all__ = ["run_experiment", "PAPER_LABELS"]
 
@@ -48,6 +48,8 @@ def _save_cells(path: Path, cells: list[Cell], fingerprint: str) -> None:
         "convergence": np.stack([c.convergence for c in cells]),
         "compile_s": np.array([c.compile_s for c in cells]),
         "run_s": np.array([c.run_s for c in cells]),
+        "opt_level": np.array(cells[0].opt_level),
+        "compile_source": np.array(cells[0].compile_source),
     }
     if cells[0].edbi is not None:
         payload["edbi"] = np.stack([c.edbi for c in cells])
@@ -61,19 +63,23 @@ def _save_cells(path: Path, cells: list[Cell], fingerprint: str) -> None:
             os.unlink(tmp)
 
 
-def _load_cells(path: Path, label: str, fingerprint: str) -> list[Cell] | None:
+def _load_cells(path: Path, label: str, fingerprint: str, level: int) -> list[Cell] | None:
+    """The arm's cells of an earlier run, or None: missing, damaged, another config, or
+    compiled at another XLA optimisation level than this run would use (never mixed)."""
     if not path.exists():
         return None
     try:
         with np.load(path) as z:
-            if str(z["fingerprint"]) != fingerprint:
+            if str(z["fingerprint"]) != fingerprint or int(z["opt_level"]) != level:
                 return None
+            source = str(z["compile_source"])
             edbi = z["edbi"] if "edbi" in z.files else None
             return [Cell(arm=label, problem=str(name), optimum=problems.get(str(name)).optimum,
                          final=z["final"][i], curves=z["curves"][i],
                          convergence=z["convergence"][i],
                          edbi=None if edbi is None else edbi[i],
-                         compile_s=float(z["compile_s"][i]), run_s=float(z["run_s"][i]))
+                         compile_s=float(z["compile_s"][i]), run_s=float(z["run_s"][i]),
+                         opt_level=level, compile_source=source)
                     for i, name in enumerate(z["problems"])]
     except (OSError, ValueError, KeyError):  # a damaged file is recomputed, never trusted
         return None
@@ -98,16 +104,19 @@ def _run_experiment(config, out, *, force, progress):
     resumed = 0
     for arm in config.arms:
         path = _cell_path(out, arm.label)
-        found = None if force else _load_cells(path, arm.label, fingerprint)
+        level = arm_level(arm, config.functions, num_trials=config.num_trials,
+                          num_steps=config.num_steps, population_size=config.population_size,
+                          compile=config.compile)
+        found = None if force else _load_cells(path, arm.label, fingerprint, level)
+        if progress is not None:
+            progress(arm.label + (" (resumed)" if found is not None else ""), found is not None)
         if found is None:
             found = run_arm(arm, config.functions, num_trials=config.num_trials,
                             num_steps=config.num_steps, population_size=config.population_size,
-                            seed=config.seed, dtype=config.dtype)
+                            seed=config.seed, dtype=config.dtype, compile=config.compile)
             _save_cells(path, found, fingerprint)
         else:
             resumed += 1
-        if progress is not None:
-            progress(arm.label, found is not None)
         for cell in found:
             cells[(arm.label, cell.problem)] = cell
     elapsed = time.perf_counter() - started
@@ -213,14 +222,18 @@ def _write_outputs(config, out: Path, cells, elapsed: float, resumed: int) -> No
         lines += tables.weight_table(cells, config.functions, labels,
                                      paper["table_4_1_weight_strategies"])
     lines += ["## Timing", "", "Compile and run seconds of each algorithm's program (all its "
-              "functions and trials).", ""]
+              f"functions and trials), compiled with `compile = \"{config.compile}\"`: the XLA "
+              "optimisation level (fast = 2, full = 3) and whether the program was compiled or "
+              "loaded from the persistent compilation cache.", ""]
     rows = []
     for l in labels:
         cs = [cells[(l, f)] for f in config.functions]
         rows.append([l, f"{sum(c.compile_s for c in cs):.2f}", f"{sum(c.run_s for c in cs):.3f}",
-                     f"{1e3 * sum(c.run_s for c in cs) / (config.num_trials * len(cs)):.3f}"])
+                     f"{1e3 * sum(c.run_s for c in cs) / (config.num_trials * len(cs)):.3f}",
+                     f"{compilation.level_name(cs[0].opt_level)} ({cs[0].opt_level})",
+                     cs[0].compile_source])
     lines.append(report.markdown_table(["algorithm", "compile s", "run s",
-                                        "ms per trial and function"], rows))
+                                        "ms per trial and function", "level", "program"], rows))
     lines += ["", "![convergence](convergence.png)", "", "![box plots](boxplots.png)", ""]
     report.atomic_write_text(out / "REPORT.md", "\n".join(lines))
 
@@ -231,6 +244,10 @@ def _write_outputs(config, out: Path, cells, elapsed: float, resumed: int) -> No
         "environment": env,
         "wall_seconds": elapsed,
         "groups_resumed": resumed,
+        "compile": {"mode": config.compile,
+                    "opt_levels": {l: cells[(l, config.functions[0])].opt_level for l in labels},
+                    "persistent_cache": str(compilation.cache_dir()) if compilation.cache_dir()
+                    else None},
         "cells": [{**cells[k].to_json(), **{kk: vv for kk, vv in stats[k].items()
                                              if kk not in ("summary", "error_summary")}}
                   for k in cells],

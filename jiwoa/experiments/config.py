@@ -16,6 +16,7 @@ default)::
     paper = "table_4_2"          # or "table_4_1" or "" (no side-by-side)
     success_threshold = 1e-8     # error f - f* counted as a success
     diagnostics = false          # record diversity / EDBI statistics (whale arms)
+    compile = "auto"             # XLA optimisation level: "auto", "fast" or "full"
 
     [[arms]]                     # instead of (or besides) `algorithms`: labelled arms
     label = "fixed"
@@ -35,7 +36,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from jiwoa import algorithms, problems
+from jiwoa import algorithms, compilation, problems
 from jiwoa.experiments.study import Arm
 
 __all__ = ["ExperimentConfig", "load_config", "ConfigError"]
@@ -62,6 +63,7 @@ class ExperimentConfig:
     paper: str = ""
     success_threshold: float = 1e-8
     diagnostics: bool = False
+    compile: str = "auto"
     source: str = ""
 
     def resolved(self) -> dict:
@@ -80,7 +82,7 @@ class ExperimentConfig:
 _SCALARS = {
     "name": str, "description": str, "dtype": str, "seed": int, "num_trials": int,
     "num_steps": int, "population_size": int, "reference": str, "paper": str,
-    "success_threshold": float, "diagnostics": bool,
+    "success_threshold": float, "diagnostics": bool, "compile": str,
 }
 _KEYS = tuple(_SCALARS) + ("functions", "algorithms", "arms")
 
@@ -135,6 +137,9 @@ def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
     if values.get("paper", "") not in PAPER_TABLES:
         raise ConfigError(f"{where}: key 'paper' must be one of {PAPER_TABLES}; got "
                           f"{values['paper']!r}")
+    if values.get("compile", "auto") not in compilation.MODES:
+        raise ConfigError(f"{where}: key 'compile' must be one of "
+                          f"{', '.join(compilation.MODES)}; got {values['compile']!r}")
     if values.get("success_threshold", 1.0) <= 0:
         raise ConfigError(f"{where}: key 'success_threshold' must be > 0")
 

@@ -13,6 +13,7 @@ optional many-task section under ``[tasks]`` and the scene under ``[scene]`` (se
     num_steps = 200
     seed = 0
     dtype = "float32"
+    compile = "auto"             # XLA optimisation level: "auto", "fast" or "full"
     num_waypoints = 8
     num_samples = 128
     frame = "perpendicular"      # or "line", "absolute" (jiwoa.uav.path.decode)
@@ -60,7 +61,7 @@ from typing import Any, Callable
 import jax
 import numpy as np
 
-from jiwoa import algorithms, analysis, report
+from jiwoa import algorithms, analysis, compilation, report
 from jiwoa.uav import optimum as optimum_mod
 from jiwoa.uav import planning
 from jiwoa.uav.path import FRAMES, CostParams, PathConfig, PathTerms, check_cost_params
@@ -118,6 +119,7 @@ class PlanStudy:
     num_steps: int = 200
     seed: int = 0
     dtype: str = "float32"
+    compile: str = "auto"
     num_waypoints: int = 8
     num_samples: int = 128
     frame: str = "perpendicular"
@@ -157,7 +159,7 @@ class PlanStudy:
 _TYPES = {"name": str, "description": str, "paper": str, "reference": str, "num_trials": int,
           "population_size": int, "num_steps": int, "seed": int, "dtype": str,
           "num_waypoints": int, "num_samples": int, "frame": str, "astar_cell": float,
-          "astar_margin": float, "optimum": bool, "spline": str}
+          "astar_margin": float, "optimum": bool, "spline": str, "compile": str}
 _KEYS = tuple(_TYPES) + ("algorithms", "cost", "tasks", "flight", "scene")
 _FLIGHT_KEYS = ("vehicle", "speed", "accel", "rate_hz", "goal_tolerance", "altitude", "payloads")
 _COST_KEYS = ("w_threat", "w_length", "w_altitude", "d_min", "max_turn_deg", "max_pitch_deg",
@@ -211,6 +213,9 @@ def parse_plan(raw: dict, where: str = "<plan>") -> PlanStudy:
     if values.get("dtype", "float32") not in ("float32", "float64"):
         raise PlanConfigError(f"{where}: key 'dtype' must be 'float32' or 'float64'; got "
                               f"{values['dtype']!r}")
+    if values.get("compile", "auto") not in compilation.MODES:
+        raise PlanConfigError(f"{where}: key 'compile' must be one of "
+                              f"{', '.join(compilation.MODES)}; got {values['compile']!r}")
     if values.get("frame", "line") not in FRAMES:
         raise PlanConfigError(f"{where}: key 'frame' must be one of {', '.join(FRAMES)}; got "
                               f"{values['frame']!r}")
@@ -323,7 +328,9 @@ def _save(path: Path, res: planning.PlanResult, fingerprint: str) -> None:
     payload = {"fingerprint": np.array(fingerprint), "waypoints": res.waypoints,
                "samples": res.samples, "curves": res.curves, "found": res.found,
                "compile_s": np.array(res.compile_s), "run_s": np.array(res.run_s),
-               "grid_length": np.array(np.nan if res.grid_length is None else res.grid_length)}
+               "grid_length": np.array(np.nan if res.grid_length is None else res.grid_length),
+               "opt_level": np.array(res.opt_level),
+               "compile_source": np.array(res.compile_source)}
     payload.update({f"t_{k}": np.asarray(getattr(res.terms, k)) for k in _FIELDS})
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
     os.close(fd)
@@ -335,12 +342,14 @@ def _save(path: Path, res: planning.PlanResult, fingerprint: str) -> None:
             os.unlink(tmp)
 
 
-def _load(path: Path, name: str, fingerprint: str) -> planning.PlanResult | None:
+def _load(path: Path, name: str, fingerprint: str, level: int) -> planning.PlanResult | None:
+    """An earlier run's plans, or None: missing, damaged, another config, or compiled at
+    another XLA optimisation level than this run would use (never mixed)."""
     if not path.exists():
         return None
     try:
         with np.load(path) as z:
-            if str(z["fingerprint"]) != fingerprint:
+            if str(z["fingerprint"]) != fingerprint or int(z["opt_level"]) != level:
                 return None
             terms = PathTerms(*(z[f"t_{k}"] for k in _FIELDS))
             return planning.PlanResult(algorithm=name, waypoints=z["waypoints"],
@@ -348,7 +357,9 @@ def _load(path: Path, name: str, fingerprint: str) -> planning.PlanResult | None
                                        found=z["found"], compile_s=float(z["compile_s"]),
                                        run_s=float(z["run_s"]),
                                        grid_length=None if np.isnan(z["grid_length"])
-                                       else float(z["grid_length"]))
+                                       else float(z["grid_length"]),
+                                       opt_level=level,
+                                       compile_source=str(z["compile_source"]))
     except (OSError, ValueError, KeyError):  # damaged: recompute, never trust
         return None
 
@@ -389,20 +400,26 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
         results: dict[str, planning.PlanResult] = {}
         for name in study.algorithms:
             path = _cell_file(out, name)
-            res = None if force else _load(path, name, fp)
+            level = (compilation.FULL_LEVEL if study.compile == "full" else
+                     compilation.FAST_LEVEL if name == "astar" else
+                     planning.plan_level(study.compile, study.num_trials, study.num_steps,
+                                         study.population_size, study.path_config))
+            res = None if force else _load(path, name, fp, level)
+            if progress:
+                progress(name + (" (resumed)" if res is not None else ""))
             if res is None:
-                if progress:
-                    progress(name)
                 if name == "astar":
                     res = planning.plan_astar(scene, config=study.path_config,
                                               cost=study.cost_params, cell=study.astar_cell,
-                                              margin=study.astar_margin, dtype=study.dtype)
+                                              margin=study.astar_margin, dtype=study.dtype,
+                                              compile=study.compile)
                 else:
                     res = planning.plan(name, scene, config=study.path_config,
                                         cost=study.cost_params,
                                         population_size=study.population_size,
                                         num_steps=study.num_steps, num_trials=study.num_trials,
-                                        seed=study.seed, dtype=study.dtype)
+                                        seed=study.seed, dtype=study.dtype,
+                                        compile=study.compile)
                 _save(path, res, fp)
             results[name] = res
         opt = None
@@ -428,6 +445,21 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
     return _write_outputs(study, scene, results, opt, tasks, out, elapsed, flights)
 
 
+def flight_steps(study: PlanStudy, names) -> list[str]:
+    """Progress labels of the flight checks (one per planner, then the payload sweep)."""
+    names = list(names)
+    out = [f"flying {n}'s paths" for n in names]
+    return out + ["payload sweep"] if study.flight is not None and study.flight.payloads else out
+
+
+def count_steps(study: PlanStudy) -> int:
+    """How many times :func:`run_plan` calls its ``progress`` (resumed steps included)."""
+    n = len(study.algorithms) + (1 if study.tasks is not None else 0)
+    if study.flight is not None:
+        n += len(flight_steps(study, study.algorithms))
+    return n
+
+
 _REPORT_FIELDS = ("max_error", "rms_error", "max_tilt", "saturated_fraction", "min_clearance",
                   "collision", "crashed", "reached", "flight_time", "energy", "planned_time")
 
@@ -441,6 +473,9 @@ def _run_flights(study, scene, results, out, fp, force, progress):
         try:
             with np.load(path) as z:
                 if str(z["fingerprint"]) == fp:
+                    if progress:
+                        for label in flight_steps(study, results):
+                            progress(f"{label} (resumed)")
                     return {k: z[k] for k in z.files if k != "fingerprint"}
         except (OSError, ValueError, KeyError):
             pass
@@ -453,7 +488,8 @@ def _run_flights(study, scene, results, out, fp, force, progress):
             progress(f"flying {name}'s {res.num_trials} paths")
         t0 = time.perf_counter()
         rep = jax.block_until_ready(feasibility.fly_batch(res.samples, scene, settings=settings,
-                                                          num_steps=steps))
+                                                          num_steps=steps,
+                                                          compile=study.compile))
         data[f"{name}/seconds"] = np.array(time.perf_counter() - t0)
         for k in _REPORT_FIELDS:
             data[f"{name}/{k}"] = np.asarray(getattr(rep, k))
@@ -463,7 +499,8 @@ def _run_flights(study, scene, results, out, fp, force, progress):
         if progress:
             progress(f"payload sweep on {ref}'s best path")
         flight, reference, _ = feasibility.fly(results[ref].samples[best], scene,
-                                               settings=settings, num_steps=steps)
+                                               settings=settings, num_steps=steps,
+                                               compile=study.compile)
         data["best/time"] = np.asarray(flight.time)
         data["best/flown"] = np.asarray(flight.position)
         data["best/planned"] = np.asarray(reference.position)
@@ -471,7 +508,7 @@ def _run_flights(study, scene, results, out, fp, force, progress):
         data["best/rotor_command"] = np.asarray(flight.rotor_command)
         sweep = feasibility.payload_sweep(results[ref].samples[best], scene,
                                           list(study.flight.payloads), settings=settings,
-                                          num_steps=steps)
+                                          num_steps=steps, compile=study.compile)
         data["payload/mass"] = np.asarray(study.flight.payloads)
         for k in _REPORT_FIELDS:
             data[f"payload/{k}"] = np.asarray(getattr(sweep, k))
@@ -515,6 +552,8 @@ def _run_tasks(study, scene, out, fp, force, progress):
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
             if data.get("fingerprint") == fp:
+                if progress:
+                    progress(f"{ts.count} tasks x {ts.num_trials} trials (resumed)")
                 return data
         except (OSError, ValueError):
             pass
@@ -524,10 +563,11 @@ def _run_tasks(study, scene, out, fp, force, progress):
     res = planning.plan_tasks(ts.algorithm, scene, starts, goals, config=study.path_config,
                               cost=study.cost_params, population_size=study.population_size,
                               num_steps=study.num_steps, num_trials=ts.num_trials,
-                              seed=study.seed, dtype=study.dtype)
+                              seed=study.seed, dtype=study.dtype, compile=study.compile)
     feas = np.asarray(res.terms.feasible)
     data = {"fingerprint": fp, "algorithm": ts.algorithm, "count": ts.count,
             "num_trials": ts.num_trials, "compile_s": res.compile_s, "run_s": res.run_s,
+            "opt_level": res.opt_level, "compile_source": res.compile_source,
             "plans_per_second": res.plans_per_second,
             "success_rate": float(feas.mean()),
             "tasks_solved": float(np.mean(feas.any(axis=1))),
@@ -569,7 +609,7 @@ def summarise(res: planning.PlanResult, num_steps: int) -> dict:
         if ok.any() else None,
         "min_clearance": float(np.min(t.min_clearance)),
         "seconds_per_plan": res.seconds_per_plan, "compile_s": res.compile_s,
-        "run_s": res.run_s,
+        "run_s": res.run_s, "opt_level": res.opt_level, "compile_source": res.compile_source,
         "convergence_step_median": float(np.median(conv)),
         "grid_path_length": res.grid_length,
         "seconds_to_converge_mean": float(np.mean(t_conv)),
@@ -621,6 +661,10 @@ def _write_outputs(study, scene, results, opt, tasks, out: Path, elapsed: float,
         "dtype": study.dtype,
         "seed": study.seed,
         "wall_seconds": elapsed,
+        "compile": {"mode": study.compile,
+                    "opt_levels": {n: r.opt_level for n, r in results.items()},
+                    "persistent_cache": str(compilation.cache_dir()) if compilation.cache_dir()
+                    else None},
         "scene": scene_to_dict(scene),
         "summary": summaries,
         "reductions_vs": reductions,
@@ -668,6 +712,7 @@ def _trials_json(res: planning.PlanResult) -> dict:
     t = res.terms
     return {
         "compile_s": res.compile_s, "run_s": res.run_s,
+        "opt_level": res.opt_level, "compile_source": res.compile_source,
         "seconds_per_plan": res.seconds_per_plan,
         "found": res.found.tolist(),
         "feasible": np.asarray(t.feasible).tolist(),
@@ -717,7 +762,9 @@ def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elaps
         "trials; smoothness = turning angle at the waypoints (mean over waypoints and successful "
         "trials; maximum over them). Seconds per plan = batch wall time / trials, compilation "
         "apart; time to converge = seconds per plan x (first step within 1e-3 of the final "
-        "cost) / steps.", ""]
+        "cost) / steps. Compile s: seconds to compile (or load from the persistent cache) "
+        f"the planner's program, at the XLA level chosen by `compile = \"{study.compile}\"` "
+        "(fast = 2, full = 3).", ""]
     header = ["algorithm", "success", "length mean", "std", "best", "median cost",
               "mean turn (deg)", "max turn (deg)", "s / plan", "s to converge", "compile s"]
     if opt is not None and opt["found"]:
@@ -729,7 +776,8 @@ def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elaps
                _f(lf.get("std"), 2), _f(lf.get("best"), 2), _f(s["cost"]["median"], 2),
                _f(s["mean_turn_deg"], 1), _f(s["max_turn_deg"], 1),
                _f(s["seconds_per_plan"], 4), _f(s["seconds_to_converge_mean"], 4),
-               _f(s["compile_s"], 2)]
+               f"{_f(s['compile_s'], 2)} ({compilation.level_name(s['opt_level'])}"
+               + (", cache)" if s["compile_source"] == "cache" else ")")]
         if opt is not None and opt["found"]:
             row.insert(5, _f(s.get("optimum_ratio"), 3))
         rows.append(row)

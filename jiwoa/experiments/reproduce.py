@@ -52,6 +52,7 @@ class Settings:
     plans: tuple[str, ...] | None = None  # subset of PLANS; () skips path planning
     plan_trials: int | None = None  # override the plan files' num_trials
     plan_tasks: int | None = None  # override the warehouse's number of pick tasks
+    compile: str = "auto"  # XLA optimisation level of every program (jiwoa.compilation)
 
     @classmethod
     def quick(cls, **overrides) -> "Settings":
@@ -68,6 +69,7 @@ def _configure(name: str, settings: Settings) -> ExperimentConfig | None:
     config = load_config(path)
     changes = {k: getattr(settings, k) for k in ("num_trials", "num_steps", "seed", "dtype")
                if getattr(settings, k) is not None}
+    changes["compile"] = settings.compile
     subset = settings.shifted if name == "shifted" else settings.functions
     if subset is not None:
         kept = tuple(f for f in config.functions if f in subset)
@@ -83,9 +85,38 @@ def _demote(markdown: str, folder: str) -> str:
     return re.sub(r"\]\(([^)/]+\.png)\)", lambda m: f"]({folder}/{m.group(1)})", text)
 
 
+def _plan_study(name: str, settings: Settings):
+    study = load_plan(CONFIG_DIR / f"{name}.toml")
+    changes = {"seed": settings.seed} if settings.seed is not None else {}
+    changes["compile"] = settings.compile
+    if settings.plan_trials is not None:
+        changes["num_trials"] = settings.plan_trials
+    if settings.plan_tasks is not None and study.tasks is not None:
+        changes["tasks"] = dataclasses.replace(
+            study.tasks, count=settings.plan_tasks,
+            num_trials=min(study.tasks.num_trials, settings.plan_trials or 10))
+    return dataclasses.replace(study, **changes)
+
+
+def count_steps(settings: Settings) -> int:
+    """How many times :func:`reproduce` calls its ``progress`` (resumed steps included): one
+    per algorithm of each experiment, one per step of each plan study, one per swept
+    function."""
+    from jiwoa.experiments.plan import count_steps as plan_steps
+    n = 0
+    for name in EXPERIMENTS:
+        config = _configure(name, settings)
+        n += 0 if config is None else len(config.arms)
+    for name in PLANS if settings.plans is None else settings.plans:
+        n += plan_steps(_plan_study(name, settings))
+    return n + len(settings.functions or problems.PAPER_FUNCTIONS)
+
+
 def reproduce(out: str | Path, settings: Settings = Settings(),
-              progress: Callable[[str], None] | None = None) -> Path:
-    """Run every experiment and the sweep; write ``out/REPORT.md`` and ``out/results.json``."""
+              progress: Callable[[str], None] | None = None, *, force: bool = False) -> Path:
+    """Run every experiment and the sweep; write ``out/REPORT.md`` and ``out/results.json``.
+
+    A rerun into the same ``out`` resumes every finished group; ``force`` recomputes them."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -94,7 +125,7 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
         config = _configure(name, settings)
         if config is None:
             continue
-        run_experiment(config, out / name,
+        run_experiment(config, out / name, force=force,
                        progress=(lambda label, _done, n=name: progress(f"{n}: {label}"))
                        if progress else None)
         ran[name] = config
@@ -102,16 +133,8 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
 
     plan_sections = {}
     for name in PLANS if settings.plans is None else settings.plans:
-        study = load_plan(CONFIG_DIR / f"{name}.toml")
-        changes = {"seed": settings.seed} if settings.seed is not None else {}
-        if settings.plan_trials is not None:
-            changes["num_trials"] = settings.plan_trials
-        if settings.plan_tasks is not None and study.tasks is not None:
-            changes["tasks"] = dataclasses.replace(
-                study.tasks, count=settings.plan_tasks,
-                num_trials=min(study.tasks.num_trials, settings.plan_trials or 10))
-        study = dataclasses.replace(study, **changes)
-        run_plan(study, out / name,
+        study = _plan_study(name, settings)
+        run_plan(study, out / name, force=force,
                  progress=(lambda label, n=name: progress(f"{n}: {label}")) if progress else None)
         plan_sections[name] = (study, _demote((out / name / "REPORT.md").read_text(
             encoding="utf-8"), name))
@@ -127,7 +150,8 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
             final = sweep_param(Arm("IWOA", "iwoa", {"diagnostics": False}), name, "p_alpha",
                                 SWEEP_VALUES, num_trials=settings.sweep_trials,
                                 num_steps=num_steps, population_size=30,
-                                seed=settings.seed or 0, dtype=dtype)
+                                seed=settings.seed or 0, dtype=dtype,
+                                compile=settings.compile)
             sweep[name] = np.median(final - problems.get(name).optimum, axis=1)
     mean_rank = np.mean([stats.rankdata(v) for v in sweep.values()], axis=0)
     plotting.sweep_figure(out / "p_alpha_sweep.png", SWEEP_VALUES, mean_rank, "P_alpha")

@@ -8,7 +8,6 @@ Compilation is timed apart from execution (ahead-of-time ``lower().compile()``).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from typing import Any, Callable, Iterable, Mapping
 
@@ -16,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jiwoa import algorithms, analysis, core, problems, sharding
+from jiwoa import algorithms, analysis, compilation, core, problems, sharding
 
 __all__ = ["Arm", "Cell", "run_cell", "run_arm", "run_group", "run_study", "sweep_param"]
 
@@ -50,6 +49,8 @@ class Cell:
     edbi: np.ndarray | None  # [num_trials] or None for algorithms without move statistics
     compile_s: float
     run_s: float
+    opt_level: int = compilation.FULL_LEVEL  # XLA optimisation level of the program
+    compile_source: str = "compiled"  # or "cache": loaded from the persistent cache
 
     @property
     def error(self) -> np.ndarray:
@@ -69,6 +70,8 @@ class Cell:
             "convergence_median": float(np.median(self.convergence)),
             "compile_seconds": self.compile_s,
             "run_seconds": self.run_s,
+            "opt_level": self.opt_level,
+            "compile_source": self.compile_source,
             "error_curve_quartiles": {"q25": q[0].tolist(), "median": q[1].tolist(),
                                       "q75": q[2].tolist()},
         }
@@ -79,20 +82,21 @@ class Cell:
         return out
 
 
-def _compiled_batch(optimizer, keys, problem, params):
-    start = time.perf_counter()
-    compiled = core._run_batch_jit.lower(optimizer, keys, problem, params).compile()
-    return compiled, time.perf_counter() - start
-
-
 def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
-             population_size: int, seed: int, dtype: Any = None) -> Cell:
-    """Run ``num_trials`` trials of ``arm`` on problem ``problem_name`` as one batch."""
+             population_size: int, seed: int, dtype: Any = None, compile: str = "auto") -> Cell:
+    """Run ``num_trials`` trials of ``arm`` on problem ``problem_name`` as one batch.
+
+    ``compile``: "auto", "fast" or "full" (:mod:`jiwoa.compilation`)."""
+    compilation.check_mode(compile)
     optimizer, params = arm.build(population_size, num_steps)
     problem = problems.get(problem_name)
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
-    compiled, compile_s = _compiled_batch(optimizer, keys, prepared, params)
+    level = compilation.choose_level(compile, "population",
+                                     core.batch_work(optimizer, prepared, keys.shape[0]))
+    compiled, info = core.run_batch_program.compile(level, optimizer, keys, prepared, params,
+                                                     label=f"{arm.label} on {problem_name}")
+    compile_s = info.seconds
     start = time.perf_counter()
     state, trace = jax.block_until_ready(compiled(keys, prepared, params))
     run_s = time.perf_counter() - start
@@ -105,7 +109,22 @@ def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
     return Cell(arm=arm.label, problem=problem_name, optimum=problem.optimum,
                 final=np.asarray(state.best_fitness, dtype=np.float64), curves=curves,
                 convergence=analysis.convergence_iteration(curves), edbi=edbi,
-                compile_s=compile_s, run_s=run_s)
+                compile_s=compile_s, run_s=run_s, opt_level=info.level,
+                compile_source=info.source)
+
+
+def arm_work(optimizer, problem_names, num_trials: int) -> float:
+    """Units of work of an arm (every problem): ``core.batch_work`` summed over problems."""
+    return sum(core.batch_work(optimizer, problems.get(n), num_trials) for n in problem_names)
+
+
+def arm_level(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
+              compile: str = "auto") -> int:
+    """The XLA optimisation level :func:`run_arm` compiles this arm at."""
+    optimizer, _ = arm.build(population_size, num_steps)
+    padded = sharding.padded_count(num_trials, len(sharding.trial_devices()))
+    return compilation.choose_level(compile, "population",
+                                    arm_work(optimizer, tuple(problem_names), padded))
 
 
 def _run_problems(optimizer, stacked: tuple[bool, ...], keys, problem_list, params):
@@ -126,19 +145,22 @@ def _run_problems(optimizer, stacked: tuple[bool, ...], keys, problem_list, para
     return tuple(outs)
 
 
-_run_problems_jit = jax.jit(_run_problems, static_argnums=(0, 1))
+run_problems_program = compilation.Program(_run_problems, static_argnums=(0, 1),
+                                           name="run_arm")
 
 
 def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
-            seed: int, dtype: Any = None) -> list[Cell]:
+            seed: int, dtype: Any = None, compile: str = "auto") -> list[Cell]:
     """All problems of one arm as ONE compiled call (same-dimension problems stacked).
 
     One XLA program per arm compiles much faster than one per problem (XLA shares the work of
     the repeated optimizer code: three 2-4-D problems compile in 2.7 s together against 4.6 s
     apart). Every problem sees the same trial keys. The program's compile and run seconds are
     attributed to the cells in proportion to their number of problems (``Cell.compile_s`` /
-    ``run_s`` sum to the arm's totals).
+    ``run_s`` sum to the arm's totals). ``compile``: "auto", "fast" or "full"
+    (:mod:`jiwoa.compilation`; "auto" judges the work of the whole arm).
     """
+    compilation.check_mode(compile)
     names = tuple(problem_names)
     optimizer, params = arm.build(population_size, num_steps)
     for name in names:  # validate every member before compiling anything
@@ -151,9 +173,11 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
                          else core.prepare(optimizer, problems.get(g[0]), params, dtype)[0]
                          for g in groups)
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
-    start = time.perf_counter()
-    compiled = _run_problems_jit.lower(optimizer, stacked, keys, problem_list, params).compile()
-    compile_s = time.perf_counter() - start
+    level = compilation.choose_level(compile, "population",
+                                     arm_work(optimizer, names, keys.shape[0]))
+    compiled, info = run_problems_program.compile(level, optimizer, stacked, keys, problem_list,
+                                                  params, label=arm.label)
+    compile_s = info.seconds
     start = time.perf_counter()
     outs = jax.block_until_ready(compiled(keys, problem_list, params))
     run_s = time.perf_counter() - start
@@ -176,26 +200,30 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
             cells.append(Cell(arm=arm.label, problem=name, optimum=problems.get(name).optimum,
                               final=final[g], curves=curves[g],
                               convergence=analysis.convergence_iteration(curves[g]), edbi=edbi,
-                              compile_s=compile_s * share, run_s=run_s * share))
+                              compile_s=compile_s * share, run_s=run_s * share,
+                              opt_level=info.level, compile_source=info.source))
     order = {n: i for i, n in enumerate(names)}
     return sorted(cells, key=lambda c: order[c.problem])
 
 
 def run_group(arm: Arm, problem_names, *, num_trials: int, num_steps: int,
-              population_size: int, seed: int, dtype: Any = None) -> list[Cell]:
+              population_size: int, seed: int, dtype: Any = None,
+              compile: str = "auto") -> list[Cell]:
     """Problems of ONE dimension as one compiled call (see :func:`run_arm`)."""
     names = tuple(problem_names)
     dims = {problems.get(n).num_dims for n in names}
     if len(dims) != 1:
         raise ValueError(f"run_group needs problems of one dimension; got {sorted(dims)}")
     return run_arm(arm, names, num_trials=num_trials, num_steps=num_steps,
-                   population_size=population_size, seed=seed, dtype=dtype)
+                   population_size=population_size, seed=seed, dtype=dtype, compile=compile)
 
 
 def run_study(arms: Iterable[Arm], problem_names: Iterable[str], *, num_trials: int,
               num_steps: int, population_size: int, seed: int = 0, dtype: Any = None,
-              progress: Callable[[str], None] | None = None) -> dict[tuple[str, str], Cell]:
+              progress: Callable[[str], None] | None = None,
+              compile: str = "auto") -> dict[tuple[str, str], Cell]:
     """Every arm on every problem; returns ``{(arm_label, problem): Cell}``."""
+    compilation.check_mode(compile)
     arms = list(arms)
     problem_names = list(problem_names)
     out = {}
@@ -206,17 +234,19 @@ def run_study(arms: Iterable[Arm], problem_names: Iterable[str], *, num_trials: 
             out[(arm.label, name)] = run_cell(arm, name, num_trials=num_trials,
                                               num_steps=num_steps,
                                               population_size=population_size, seed=seed,
-                                              dtype=dtype)
+                                              dtype=dtype, compile=compile)
     return out
 
 
 def sweep_param(arm: Arm, problem_name: str, param: str, values: Iterable[float], *,
                 num_trials: int, num_steps: int, population_size: int, seed: int = 0,
-                dtype: Any = None) -> np.ndarray:
+                dtype: Any = None, compile: str = "auto") -> np.ndarray:
     """Final best values for each value of one Param, as ONE compiled call (vmap over the Param).
 
-    Returns ``[len(values), num_trials]``; every value sees the same trial keys.
+    Returns ``[len(values), num_trials]``; every value sees the same trial keys. ``compile``:
+    "auto", "fast" or "full" (:mod:`jiwoa.compilation`).
     """
+    compilation.check_mode(compile)
     optimizer, params = arm.build(population_size, num_steps)
     if param not in params._fields:
         raise ValueError(f"unknown parameter {param!r}; accepted: {', '.join(params._fields)}")
@@ -229,11 +259,12 @@ def sweep_param(arm: Arm, problem_name: str, param: str, values: Iterable[float]
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
     grid = jnp.asarray(values, prepared.dtype)
-    out = _sweep_batch(optimizer, param, keys, prepared, params, grid)
+    level = compilation.choose_level(
+        compile, "population", len(values) * core.batch_work(optimizer, prepared, keys.shape[0]))
+    out = sweep_program(level, optimizer, param, keys, prepared, params, grid)
     return np.asarray(sharding.take(out, num_trials, axis=1), dtype=np.float64)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
 def _sweep_batch(optimizer, param: str, keys, problem, params, grid):
     """Final best values ``[len(grid), num_trials]`` with Param ``param`` set to each grid value."""
 
@@ -242,3 +273,6 @@ def _sweep_batch(optimizer, param: str, keys, problem, params, grid):
         return state.best_fitness
 
     return jax.vmap(one)(grid)
+
+
+sweep_program = compilation.Program(_sweep_batch, static_argnums=(0, 1), name="sweep_param")

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jiwoa import algorithms, core, sharding
+from jiwoa import algorithms, compilation, core, sharding
 from jiwoa.uav import grid
 from jiwoa.uav.path import (CostParams, PathConfig, PathData, PathTerms, check_cost_params,
                             decode, evaluate, evaluate_nodes, path_problem, sample)
@@ -51,6 +51,8 @@ class PlanResult(NamedTuple):
       curves: ``[trials, num_steps + 1]`` best-so-far cost (A*: ``[1, 1]``).
       found: ``[trials]`` whether the planner produced a path at all (A*: a grid path exists).
       compile_s, run_s: seconds; ``seconds_per_plan = run_s / trials``.
+      opt_level, compile_source: the XLA optimisation level of the program and whether it was
+        compiled or loaded from the persistent cache (:mod:`jiwoa.compilation`).
     """
 
     algorithm: str
@@ -62,6 +64,8 @@ class PlanResult(NamedTuple):
     compile_s: float
     run_s: float
     grid_length: float | None = None  # A*: length of the grid path itself (world units)
+    opt_level: int = compilation.FULL_LEVEL
+    compile_source: str = "compiled"
 
     @property
     def num_trials(self) -> int:
@@ -91,7 +95,22 @@ def _plan_program(optimizer, keys, problem, params, config):
     return nodes, trace.curve, terms, pts
 
 
-_plan_program_jit = jax.jit(_plan_program, static_argnums=(0, 4))
+plan_program = compilation.Program(_plan_program, static_argnums=(0, 4), name="plan")
+
+
+def plan_work(num_trials: int, num_steps: int, population_size: int,
+              config: PathConfig) -> float:
+    """Units of work of a plan batch (``compilation.choose_level``, kind "plan"): trials x
+    steps x population x spline samples."""
+    return float(num_trials) * num_steps * population_size * config.num_samples
+
+
+def plan_level(compile: str, num_trials: int, num_steps: int, population_size: int,
+               config: PathConfig) -> int:
+    """The XLA optimisation level :func:`plan` compiles at (trials padded to the devices)."""
+    padded = sharding.padded_count(num_trials, len(sharding.trial_devices()))
+    return compilation.choose_level(compile, "plan",
+                                    plan_work(padded, num_steps, population_size, config))
 
 
 def _to_host(terms: PathTerms) -> PathTerms:
@@ -108,25 +127,31 @@ def _options(name: str, options: dict) -> dict:
 
 def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
          cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
-         num_trials: int = 50, seed: int = 0, dtype: Any = None, **options) -> PlanResult:
+         num_trials: int = 50, seed: int = 0, dtype: Any = None, compile: str = "auto",
+         **options) -> PlanResult:
     """``num_trials`` plans of ``algorithm`` (a name from ``jiwoa.algorithms.names()``; "astar"
-    here means grid A*, see :func:`plan_astar`) as one compiled call."""
+    here means grid A*, see :func:`plan_astar`) as one compiled call.
+
+    ``compile``: "auto", "fast" or "full" (:mod:`jiwoa.compilation`)."""
+    compilation.check_mode(compile)
     if algorithm in ("astar", "grid_astar"):
-        return plan_astar(scene, config=config, cost=cost, dtype=dtype, **options)
+        return plan_astar(scene, config=config, cost=cost, dtype=dtype, compile=compile,
+                          **options)
     spec = algorithms.get(algorithm)
     optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
     problem = path_problem(scene, config, cost)
     keys = sharding.trial_keys(seed, _trials(num_trials))  # over every device, padded
     problem, params = core.prepare(optimizer, problem, params, dtype)
-    t0 = time.perf_counter()
-    compiled = _plan_program_jit.lower(optimizer, keys, problem, params, config).compile()
-    compile_s = time.perf_counter() - t0
+    level = compilation.choose_level(compile, "plan", plan_work(keys.shape[0], num_steps,
+                                                                population_size, config))
+    compiled, info = plan_program.compile(level, optimizer, keys, problem, params, config,
+                                          label=f"plan {algorithm}")
     t0 = time.perf_counter()
     nodes, curves, terms, pts = jax.block_until_ready(compiled(keys, problem, params))
     run_s = time.perf_counter() - t0
     nodes, curves, terms, pts = sharding.take((nodes, curves, terms, pts), num_trials)
     return _result(algorithm, scene, nodes, curves, terms, pts,
-                   np.ones(num_trials, dtype=bool), compile_s, run_s)
+                   np.ones(num_trials, dtype=bool), info, run_s)
 
 
 def _trials(num_trials):
@@ -135,13 +160,14 @@ def _trials(num_trials):
     return int(num_trials)
 
 
-def _result(name, scene, nodes, curves, terms, pts, found, compile_s, run_s):
+def _result(name, scene, nodes, curves, terms, pts, found, info, run_s):
     """Host-side PlanResult; ``nodes`` were decoded inside the compiled plan program."""
     nd = scene.ndim
     way = np.asarray(nodes, dtype=np.float64)[:, 1:-1, :nd]
     return PlanResult(algorithm=name, waypoints=way, samples=np.asarray(pts)[..., :nd],
                       terms=_to_host(terms), curves=np.asarray(curves, dtype=np.float64),
-                      found=np.asarray(found, dtype=bool), compile_s=compile_s, run_s=run_s)
+                      found=np.asarray(found, dtype=bool), compile_s=info.seconds, run_s=run_s,
+                      opt_level=info.level, compile_source=info.source)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -245,12 +271,13 @@ def _grid_box_traced(scene):
     return lo
 
 
-_astar_jit = jax.jit(_astar_program, static_argnums=(2, 3))
+astar_program = compilation.Program(_astar_program, static_argnums=(2, 3), name="grid A*")
 
 
 def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
                cost: CostParams = CostParams(), cell: float | None = None,
-               margin: float | None = None, dtype: Any = None) -> PlanResult:
+               margin: float | None = None, dtype: Any = None,
+               compile: str = "auto") -> PlanResult:
     """Grid / voxel A* on the scene's occupancy grid, scored like every other planner.
 
     ``cell``: grid spacing in world units (default: the box's largest extent / 100 in 2-D,
@@ -258,8 +285,10 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
     (default: the cost's ``d_min``, room for the spline to cut the grid path's corners).
     ``curves`` is ``[1, 1]`` (the final cost), ``found`` says whether the grid
     has a path at all; ``terms`` score its spline (which can still be infeasible: the spline
-    through resampled waypoints cuts corners the grid path did not).
+    through resampled waypoints cuts corners the grid path did not). ``compile``: "auto" or
+    "fast" (one search: fast) or "full" (:mod:`jiwoa.compilation`).
     """
+    compilation.check_mode(compile)
     check_cost_params(cost)
     dt = core.resolve_dtype(dtype)
     lo, hi = _grid_box(scene)
@@ -280,8 +309,11 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
     cost = CostParams(*(jnp.asarray(v, dt) for v in cost))
     t0 = time.perf_counter()
     occ = jax.block_until_ready(occupancy(scene, cell, dt, margin))
-    compiled = _astar_jit.lower(scene, occ, cell, config, cost).compile()
-    compile_s = time.perf_counter() - t0
+    occ_s = time.perf_counter() - t0
+    # one search over the grid, a short run: "auto" is "fast"
+    level = compilation.FULL_LEVEL if compile == "full" else compilation.FAST_LEVEL
+    compiled, info = astar_program.compile(level, scene, occ, cell, config, cost, label="grid A*")
+    compile_s = occ_s + info.seconds
     t0 = time.perf_counter()
     occ = jax.block_until_ready(occupancy(scene, cell, dt, margin))
     nodes, terms, pts, found, grid_length = jax.block_until_ready(compiled(scene, occ, cost))
@@ -292,7 +324,8 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
                       samples=np.asarray(pts)[None, :, :nd], terms=terms,
                       curves=np.asarray(terms.cost, dtype=np.float64)[:, None],
                       found=np.asarray(found)[None], compile_s=compile_s, run_s=run_s,
-                      grid_length=float(grid_length))
+                      grid_length=float(grid_length), opt_level=info.level,
+                      compile_source=info.source)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -308,6 +341,8 @@ class TasksResult(NamedTuple):
     terms: PathTerms
     compile_s: float
     run_s: float
+    opt_level: int = compilation.FULL_LEVEL
+    compile_source: str = "compiled"
 
     @property
     def plans_per_second(self) -> float:
@@ -338,19 +373,21 @@ def _tasks_program(optimizer, keys, problem, params, config, starts, goals):
     return jax.tree_util.tree_map(lambda v: v.reshape(shape + v.shape[1:]), (best, terms))
 
 
-_tasks_jit = jax.jit(_tasks_program, static_argnums=(0, 4))
+tasks_program = compilation.Program(_tasks_program, static_argnums=(0, 4), name="plan_tasks")
 TASK_CHUNK = 50
 
 
 def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfig = PathConfig(),
                cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
-               num_trials: int = 10, seed: int = 0, dtype: Any = None, **options) -> TasksResult:
+               num_trials: int = 10, seed: int = 0, dtype: Any = None, compile: str = "auto",
+               **options) -> TasksResult:
     """Plan N pick tasks (``starts``, ``goals``: ``[N, ndim]``) x ``num_trials`` in one call.
 
     Every task must be valid in the scene (inside the box and the altitude band, clear of every
     obstacle by the safety radius): checked on the host first, with the task's index in the
-    message.
+    message. ``compile``: "auto", "fast" or "full" (:mod:`jiwoa.compilation`).
     """
+    compilation.check_mode(compile)
     from jiwoa.uav.scene import SceneError, _check_endpoint
     nd = scene.ndim
     starts = np.asarray(starts, dtype=np.float64)
@@ -374,11 +411,13 @@ def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfi
     problem, params = core.prepare(optimizer, problem, params, dtype)
     dt = problem.dtype
     s, g = jnp.asarray(starts, dt), jnp.asarray(goals, dt)
-    t0 = time.perf_counter()
-    compiled = _tasks_jit.lower(optimizer, keys, problem, params, config, s, g).compile()
-    compile_s = time.perf_counter() - t0
+    level = compilation.choose_level(compile, "plan", plan_work(
+        len(starts) * keys.shape[0], num_steps, population_size, config))
+    compiled, info = tasks_program.compile(level, optimizer, keys, problem, params, config, s, g,
+                                           label=f"{len(starts)} tasks")
     t0 = time.perf_counter()
     best, terms = jax.block_until_ready(compiled(keys, problem, params, s, g))
     run_s = time.perf_counter() - t0
     return TasksResult(algorithm=algorithm, best=np.asarray(best), terms=_to_host(terms),
-                       compile_s=compile_s, run_s=run_s)
+                       compile_s=info.seconds, run_s=run_s, opt_level=info.level,
+                       compile_source=info.source)

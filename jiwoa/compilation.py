@@ -1,0 +1,312 @@
+"""Compilation: an XLA optimisation level chosen from the work, and a persistent cache.
+
+What a person waits for on a small call is XLA compiling the program, not the program running:
+the README's ``minimize`` example (IWOA, 10-D, 50 trials x 500 steps) compiled for 2.5 s at
+XLA's default level and then ran for 0.09 s. Two levers, both here:
+
+**Optimisation level** (``compile="auto" | "fast" | "full"``, in every compiled entry point,
+the experiment and plan files and the CLI). XLA's CPU backend compiles at
+``xla_backend_optimization_level`` 3 by default (LLVM -O3). Measured on the 2-core development
+CPU (``python benchmarks/latency.py``; fresh process, IWOA on the README example, median of 2):
+
+=========  ===========  ==========================  ===========================================
+level      compile (s)  run, README example (s)     run, 5,000 trials F1 30-D x 30 x 500 steps
+=========  ===========  ==========================  ===========================================
+3 "full"   2.5          0.083                       5.89 s (1.18 ms/trial)
+2 "fast"   1.0          0.080                       6.30 s (+12%); PSO +8%
+1          1.0          0.079                       6.75 s (+20%); PSO +12%
+0          0.57         0.20 (2.4x)                 13.2 s (2.2x), and other rounding
+=========  ===========  ==========================  ===========================================
+
+Levels 1-3 give the same numbers on these runs (bit for bit for IWOA; the float rounding of a
+few diagnostics reductions can differ); level 0 changes the code enough to change rounding of
+the update itself, and chaotic algorithms then follow other trajectories: it is not offered.
+"fast" is level 2: as fast to compile as level 1 and faster to run. "full" is level 3.
+
+``"auto"`` estimates the run time at the full level from the work (trials x steps x
+population x dimension for the population algorithms; per-kind costs in ``SECONDS_PER_UNIT``,
+measured here) and compiles "full" when that estimate is at least ``AUTO_FULL_SECONDS`` (2 s),
+"fast" below. The crossover of a single cold call (compile + run equal at both levels) is
+near 10 s of run: full saves 7-12% of the run and costs about 1.5 s more compile in a fresh
+process. The threshold is set lower, at 2 s, because with the persistent cache a program is
+compiled once and run many times, and a batch that runs for seconds is a batch whose run time
+is what matters: IWOA at 5,000 trials (estimated 5.9 s) compiles full, the README example
+(0.1 s), every Table 4.2 cell of 50 trials (0.1-1.5 s) and every plan batch of 50 trials
+(about 1.7 s) compile fast.
+
+**Persistent cache.** JAX can keep compiled programs on disk, keyed by the program itself
+(its StableHLO with locations stripped, so a new Python function object with the same code
+hits), the compile options (the level is one), the backend, its version and XLA's flags.
+:func:`enable_compilation_cache` turns it on for this process; the CLI does so by default
+(``--no-cache`` or ``JIWOA_CACHE_DIR=off`` turns it off). Importing jiwoa never changes JAX's
+configuration.
+
+Where it lives: ``$JIWOA_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/jiwoa/xla`` (default
+``~/.cache/jiwoa/xla``; ``~/Library/Caches/jiwoa/xla`` on macOS, ``%LOCALAPPDATA%\\jiwoa\\xla``
+on Windows). ``jiwoa cache`` prints its location and size, ``jiwoa cache --clear`` empties it;
+deleting the folder is always safe. JAX treats the cache as trusted: do not point it at a
+folder others can write to.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import jax
+
+__all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PER_UNIT",
+           "check_mode", "choose_level", "estimate_seconds", "Program", "CompileInfo",
+           "default_cache_dir", "enable_compilation_cache", "cache_dir", "cache_stats",
+           "clear_cache", "reporter", "cache_counts"]
+
+MODES = ("auto", "fast", "full")
+FAST_LEVEL = 2
+FULL_LEVEL = 3
+AUTO_FULL_SECONDS = 2.0
+
+# Run seconds per unit of work at the full level on the 2-core development CPU (float32):
+#   "population": trials x steps x population x dimension. IWOA on F1 30-D, 5,000 trials:
+#      5.89 s / 2.25e9 = 2.6e-9; PSO 4.7e-9, GA 1.7e-8 (RESULTS.md). The IWOA figure is used:
+#      the cheapest algorithm, so the estimate errs towards "fast" only for it.
+#   "plan": trials x steps x population x spline samples. IWOA on plan_2d (50 x 200 x 50 x 128,
+#      10 circles): 1.65 s / 6.4e7 = 2.6e-8.
+#   "rollout": flights x control steps. 50 flights x 17,537 steps of the outdoor preset:
+#      0.46 s / 8.8e5 = 5.2e-7.
+SECONDS_PER_UNIT = {"population": 2.6e-9, "plan": 2.6e-8, "rollout": 5.2e-7}
+
+
+def check_mode(mode: Any, name: str = "compile") -> str:
+    """``mode`` if it is one of :data:`MODES`, else a ValueError naming ``name``."""
+    if not isinstance(mode, str) or mode not in MODES:
+        raise ValueError(f"{name} must be one of {', '.join(repr(m) for m in MODES)}; got "
+                         f"{mode!r}")
+    return mode
+
+
+def estimate_seconds(kind: str, units: float) -> float:
+    """Expected run seconds at the full level of ``units`` of work of ``kind``."""
+    return float(units) * SECONDS_PER_UNIT[kind]
+
+
+def choose_level(mode: str, kind: str = "population", units: float = 0.0) -> int:
+    """The XLA optimisation level for ``mode`` ("fast": 2, "full": 3, "auto": full when the
+    estimated run time of ``units`` of ``kind`` work is at least ``AUTO_FULL_SECONDS``)."""
+    mode = check_mode(mode)
+    if mode == "fast":
+        return FAST_LEVEL
+    if mode == "full":
+        return FULL_LEVEL
+    return FULL_LEVEL if estimate_seconds(kind, units) >= AUTO_FULL_SECONDS else FAST_LEVEL
+
+
+def level_name(level: int) -> str:
+    return "full" if level == FULL_LEVEL else "fast" if level == FAST_LEVEL else str(level)
+
+
+# ----------------------------------------------------------------------------------------------
+# Compiled programs
+
+
+@dataclasses.dataclass(frozen=True)
+class CompileInfo:
+    """How a program came to be: ``seconds`` of lowering + compiling (or loading), the XLA
+    ``level``, and ``source``: "compiled" or "cache" (loaded from the persistent cache)."""
+
+    seconds: float
+    level: int
+    source: str
+
+    def to_json(self) -> dict:
+        return {"compile_seconds": self.seconds, "opt_level": self.level,
+                "compile_source": self.source}
+
+
+_counts = {"hits": 0, "misses": 0, "requests": 0}
+_lock = threading.Lock()
+_listening = False
+
+
+def _on_event(event: str, **kwargs) -> None:
+    key = {"/jax/compilation_cache/cache_hits": "hits",
+           "/jax/compilation_cache/cache_misses": "misses",
+           "/jax/compilation_cache/compile_requests_use_cache": "requests"}.get(event)
+    if key is not None:
+        with _lock:
+            _counts[key] += 1
+
+
+def _listen() -> None:
+    global _listening
+    if not _listening:
+        jax.monitoring.register_event_listener(_on_event)
+        _listening = True
+
+
+def cache_counts() -> dict:
+    """Persistent-cache hits, misses and requests seen in this process since jiwoa first
+    compiled a program (JAX's monitoring events)."""
+    _listen()
+    with _lock:
+        return dict(_counts)
+
+
+# A callback told when a program starts compiling and how it ended: ``hook(label, None)``
+# before, ``hook(label, info)`` after. The CLI's progress bars set one (see ``reporter``).
+_hook: Callable[[str, CompileInfo | None], None] | None = None
+
+
+@contextmanager
+def reporter(hook: Callable[[str, CompileInfo | None], None] | None) -> Iterator[None]:
+    """Within the block, ``hook(label, None)`` is called before each compile of a jiwoa
+    program and ``hook(label, CompileInfo)`` after it."""
+    global _hook
+    old, _hook = _hook, hook
+    try:
+        yield
+    finally:
+        _hook = old
+
+
+class Program:
+    """A pure function jitted once per XLA optimisation level.
+
+    ``Program(fun, static_argnums=...)`` is called as ``program(level, *args)`` (JAX's
+    in-memory cache of each level's ``jax.jit`` applies) or compiled ahead of time with
+    :meth:`compile`, which also says how long it took and whether it came from the cache.
+    """
+
+    def __init__(self, fun: Callable, *, static_argnums: int | tuple[int, ...] = (),
+                 name: str | None = None):
+        self.fun = fun
+        self.static_argnums = ((static_argnums,) if isinstance(static_argnums, int)
+                               else tuple(static_argnums))
+        self.name = name or getattr(fun, "__name__", "program")
+        self._jits: dict[int, Any] = {}
+
+    def at(self, level: int):
+        """The ``jax.jit`` of the function at ``level``."""
+        jitted = self._jits.get(level)
+        if jitted is None:
+            jitted = jax.jit(self.fun, static_argnums=self.static_argnums,
+                             compiler_options={"xla_backend_optimization_level": int(level)})
+            self._jits[level] = jitted
+        return jitted
+
+    def __call__(self, level: int, *args):
+        return self.at(level)(*args)
+
+    def cache_size(self) -> int:
+        """Programs held in memory over every level (tests count compilations with it)."""
+        return sum(j._cache_size() for j in self._jits.values())
+
+    def compile(self, level: int, *args, label: str | None = None):
+        """Lower and compile for ``args`` at ``level``: ``(compiled, CompileInfo)``.
+
+        ``compiled`` takes the non-static arguments only.
+        """
+        label = label or self.name
+        if _hook is not None:
+            _hook(label, None)
+        before = cache_counts()["hits"]
+        start = time.perf_counter()
+        compiled = self.at(level).lower(*args).compile()
+        seconds = time.perf_counter() - start
+        source = "cache" if cache_counts()["hits"] > before else "compiled"
+        info = CompileInfo(seconds=seconds, level=int(level), source=source)
+        if _hook is not None:
+            _hook(label, info)
+        return compiled, info
+
+
+# ----------------------------------------------------------------------------------------------
+# Persistent cache
+
+ENV_DIR = "JIWOA_CACHE_DIR"
+_OFF = ("", "0", "off", "none", "false", "no")
+
+
+def default_cache_dir() -> Path | None:
+    """Where jiwoa keeps compiled programs (module docstring); None when ``JIWOA_CACHE_DIR``
+    says ``off`` (or ``0``, ``none``, ``false``, ``no``, empty)."""
+    env = os.environ.get(ENV_DIR)
+    if env is not None:
+        if env.strip().lower() in _OFF:
+            return None
+        return Path(env).expanduser()
+    if sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    elif sys.platform.startswith("win"):
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "jiwoa" / "xla"
+
+
+def cache_dir() -> Path | None:
+    """The persistent cache folder JAX uses in this process, or None when it is off."""
+    path = jax.config.jax_compilation_cache_dir
+    return Path(path) if path and jax.config.jax_enable_compilation_cache else None
+
+
+def enable_compilation_cache(path: str | os.PathLike | None = None, *,
+                             min_compile_seconds: float = 0.05) -> Path | None:
+    """Keep compiled programs on disk and load them in later processes.
+
+    ``path``: the folder (created if needed); default :func:`default_cache_dir`. Returns the
+    folder, or None when ``JIWOA_CACHE_DIR`` turns the cache off and no ``path`` is given.
+    Programs that compiled in under ``min_compile_seconds`` are not written (JAX's own
+    default is 1 s, which would keep out every program compiled at the fast level).
+
+    This sets JAX's process-wide options ``jax_compilation_cache_dir`` and
+    ``jax_persistent_cache_min_compile_time_secs``: it is a choice for the whole process, made
+    by calling this function (the CLI calls it), never by importing jiwoa.
+    """
+    if path is None:
+        path = default_cache_dir()
+        if path is None:
+            return None
+    path = Path(path).expanduser()
+    if not isinstance(min_compile_seconds, (int, float)) or not min_compile_seconds >= 0:
+        raise ValueError(f"min_compile_seconds must be a number >= 0; got "
+                         f"{min_compile_seconds!r}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"compilation cache folder {str(path)!r} cannot be created: "
+                         f"{err}") from None
+    _listen()
+    from jax.experimental.compilation_cache import compilation_cache as cc
+    current = jax.config.jax_compilation_cache_dir
+    if current and Path(current) != path:
+        cc.reset_cache()  # JAX opens its cache once per process: reopen at the new folder
+    jax.config.update("jax_enable_compilation_cache", True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
+    return path
+
+
+def cache_stats(path: str | os.PathLike | None = None) -> dict:
+    """``{"path", "entries", "bytes"}`` of a cache folder (default :func:`default_cache_dir`)."""
+    path = default_cache_dir() if path is None else Path(path)
+    if path is None or not path.is_dir():
+        return {"path": None if path is None else str(path), "entries": 0, "bytes": 0}
+    files = [p for p in path.rglob("*") if p.is_file()]
+    return {"path": str(path), "entries": sum(1 for p in files if p.name.endswith("-cache")),
+            "bytes": sum(p.stat().st_size for p in files)}
+
+
+def clear_cache(path: str | os.PathLike | None = None) -> dict:
+    """Delete every entry of a cache folder (default :func:`default_cache_dir`); returns the
+    :func:`cache_stats` it had."""
+    stats = cache_stats(path)
+    if stats["path"] is not None and Path(stats["path"]).is_dir():
+        shutil.rmtree(stats["path"])
+    return stats
