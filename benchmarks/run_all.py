@@ -42,7 +42,7 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
 import jiwoa  # noqa: E402
-from jiwoa import core, report  # noqa: E402
+from jiwoa import compilation, core, report  # noqa: E402
 from throughput import MEALPY, POP, STEPS, time_mealpy_model  # noqa: E402  (same work)
 
 ALGORITHMS = ("iwoa", "woa", "pso", "ga", "abc", "aco", "iabc", "iga")
@@ -61,17 +61,18 @@ def time_algorithm(name: str, counts, repeats: int = 3) -> dict:
     compile_s = None
     for n in counts:
         keys = core.trial_keys(0, n)
-        start = time.perf_counter()
-        compiled = core._run_batch_jit.lower(opt, keys, problem, params).compile()
+        # the level jiwoa's default compile="auto" picks for this batch (jiwoa.compilation)
+        level = compilation.choose_level("auto", "population", core.batch_work(opt, problem, n))
+        compiled, info = core.run_batch_program.compile(level, opt, keys, problem, params)
         if compile_s is None:
-            compile_s = time.perf_counter() - start
+            compile_s = info.seconds
         state, _ = jax.block_until_ready(compiled(keys, problem, params))   # warm-up
         times = []
         for _ in range(repeats if n < 5000 else 1):   # one timed run of the largest batches
             start = time.perf_counter()
             jax.block_until_ready(compiled(keys, problem, params))
             times.append(time.perf_counter() - start)
-        rows[n] = {"seconds": float(np.median(times)),
+        rows[n] = {"seconds": float(np.median(times)), "level": level,
                    "median_final": float(np.median(np.asarray(state.best_fitness)))}
     return {"compile_s": compile_s, "rows": rows}
 
@@ -156,6 +157,9 @@ def main() -> None:
               flush=True)
     big = counts[-1]
     lines += ["## 1. Every algorithm: F1 (30-D), population 30, 500 steps, float32", "",
+              "Each batch is compiled at the XLA level jiwoa's default `compile=\"auto\"` "
+              "picks for it (jiwoa.compilation: fast = 2 below an estimated 2 s of run, full = "
+              "3 above; the level of each count is printed after its time). "
               "Compile: seconds to compile the batched program (first trial count). Per trial: "
               f"wall ms / trial at {big} trials. Scaling: wall time at each count divided by "
               f"(the {counts[0]}-trial time x count / {counts[0]}) (1.0 = linear; below 1: the "
@@ -168,7 +172,8 @@ def main() -> None:
         r = res["rows"]
         base = r[counts[0]]["seconds"] / counts[0]
         rows.append([name.upper(), f"{res['compile_s']:.1f}"]
-                    + [f"{r[n]['seconds']:.3f}" for n in counts]
+                    + [f"{r[n]['seconds']:.3f} ({compilation.level_name(r[n]['level'])})"
+                       for n in counts]
                     + [f"{1e3 * r[big]['seconds'] / big:.3f}", f"{big / r[big]['seconds']:.0f}"]
                     + [f"{r[n]['seconds'] / (base * n):.2f}" for n in counts[1:]]
                     + [report.fmt(r[big]["median_final"])])

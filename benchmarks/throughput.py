@@ -25,7 +25,7 @@ import jax
 import numpy as np
 
 import jiwoa
-from jiwoa import core, report
+from jiwoa import compilation, core, report
 
 POP, DIMS, STEPS = 30, 30, 500
 
@@ -35,9 +35,11 @@ def time_jiwoa(name: str, num_trials: int, dtype: str, repeats: int, diagnostics
         opt = jiwoa.algorithms.get(name).make(POP, STEPS, diagnostics=diagnostics)
         keys = core.trial_keys(0, num_trials)
         problem, params = core.prepare(opt, jiwoa.problems.get("F1"), None, dtype)
-        start = time.perf_counter()
-        compiled = core._run_batch_jit.lower(opt, keys, problem, params).compile()
-        compile_s = time.perf_counter() - start
+        # the level of jiwoa's default compile="auto" for this batch (jiwoa.compilation)
+        level = compilation.choose_level("auto", "population",
+                                         core.batch_work(opt, problem, num_trials))
+        compiled, info = core.run_batch_program.compile(level, opt, keys, problem, params)
+        compile_s = info.seconds
         jax.block_until_ready(compiled(keys, problem, params))  # warm-up
         times = []
         for _ in range(repeats):

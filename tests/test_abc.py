@@ -231,8 +231,11 @@ def test_iabc_with_c_zero_is_abc():
     a, ta = jiwoa.run_trials(abc_mod.make(10, 30), 3, problem, num_trials=2)
     b, tb = jiwoa.run_trials(iabc_mod.make(10, 30), 3, problem, iabc_mod.Params(c=0.0),
                              num_trials=2)
+    # the same moves, bit for bit; the fitness of the same points is evaluated inside two
+    # different programs, whose XLA code may round differently in the last bit (seen at the
+    # fast level, jiwoa.compilation): the curves agree to float32 rounding
     np.testing.assert_array_equal(np.asarray(a.positions), np.asarray(b.positions))
-    np.testing.assert_array_equal(np.asarray(ta.curve), np.asarray(tb.curve))
+    np.testing.assert_allclose(np.asarray(ta.curve), np.asarray(tb.curve), rtol=1e-6)
 
 
 def test_scouts_fire_and_budget_is_exact():
