@@ -94,7 +94,8 @@ def main():
                         (opt, pkeys, problem, params, plan.path_config)))
 
     # flights
-    from jiwoa.dynamics import feasibility, rollout as rollout_mod
+    from jiwoa.dynamics import feasibility
+    from jiwoa.dynamics.rollout import rollout as run_rollout
     from jiwoa.dynamics import reference as reference_mod
     from jiwoa.dynamics.control import Gains
     settings = plan.flight.settings()
@@ -112,7 +113,7 @@ def main():
             ref = reference_mod.from_samples(p, speed=settings.speed, accel=settings.accel,
                                              dt=settings.dt, num_steps=num_steps,
                                              altitude=settings.altitude)
-            return rollout_mod.rollout(vehicle, gains, ref, dt=settings.dt).position[-1]
+            return run_rollout(vehicle, gains, ref, dt=settings.dt).position[-1]
         return jax.vmap(one)(samples)
 
     rows.append(measure("  rollout alone (reference + rollout)",

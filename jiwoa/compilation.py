@@ -24,15 +24,27 @@ the update itself, and chaotic algorithms then follow other trajectories: it is 
 "fast" is level 2: as fast to compile as level 1 and faster to run. "full" is level 3.
 
 ``"auto"`` estimates the run time at the full level from the work (trials x steps x
-population x dimension for the population algorithms; per-kind costs in ``SECONDS_PER_UNIT``,
-measured here) and compiles "full" when that estimate is at least ``AUTO_FULL_SECONDS`` (2 s),
-"fast" below. The crossover of a single cold call (compile + run equal at both levels) is
-near 10 s of run: full saves 7-12% of the run and costs about 1.5 s more compile in a fresh
-process. The threshold is set lower, at 2 s, because with the persistent cache a program is
-compiled once and run many times, and a batch that runs for seconds is a batch whose run time
-is what matters: IWOA at 5,000 trials (estimated 5.9 s) compiles full, the README example
-(0.1 s), every Table 4.2 cell of 50 trials (0.1-1.5 s) and every plan batch of 50 trials
-(about 1.7 s) compile fast.
+population x dimension x the algorithm's relative cost for the population algorithms, x 1.9
+in float64; per-kind costs in ``SECONDS_PER_UNIT``, measured here) and compiles "full" when
+that estimate is at least ``AUTO_FULL_SECONDS`` (4 s), "fast" below. That is the measured
+crossover of one call (``python benchmarks/latency.py``, IWOA on F1 30-D x 30 x 500 steps, in
+one process; compile + run, seconds):
+
+=======  ===========  ===========  ================
+trials   fast         full         full run saves
+=======  ===========  ===========  ================
+500      1.38 + 0.69  2.07 + 0.63  0.06 s (9%)
+2,000    1.49 + 2.96  2.19 + 2.64  0.32 s (11%)
+5,000    1.22 + 9.20  1.82 + 7.78  1.42 s (15%)
+=======  ===========  ===========  ================
+
+so fast wins a single call up to about 3,000 trials (4 s of run) and full beyond; in a fresh
+process full's extra compile is larger (2.5 s against 1.0 s), which moves the crossover up,
+and with the persistent cache a program is compiled once and run many times, which moves it
+down: the measured one-process crossover is kept. IWOA at 5,000 trials (estimated 5.9 s)
+compiles full; the README example (0.1 s), a Table 4.2 arm of 50 trials (0.8-6 s estimated:
+GA and ACO_R in float64 compile full, the others fast) and every plan batch of 50 trials (about
+1.7 s) compile fast.
 
 **Persistent cache.** JAX can keep compiled programs on disk, keyed by the program itself
 (its StableHLO with locations stripped, so a new Python function object with the same code
@@ -70,17 +82,23 @@ __all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PE
 MODES = ("auto", "fast", "full")
 FAST_LEVEL = 2
 FULL_LEVEL = 3
-AUTO_FULL_SECONDS = 2.0
+AUTO_FULL_SECONDS = 4.0
 
 # Run seconds per unit of work at the full level on the 2-core development CPU (float32):
 #   "population": trials x steps x population x dimension. IWOA on F1 30-D, 5,000 trials:
-#      5.89 s / 2.25e9 = 2.6e-9; PSO 4.7e-9, GA 1.7e-8 (RESULTS.md). The IWOA figure is used:
-#      the cheapest algorithm, so the estimate errs towards "fast" only for it.
+#      5.89 s / 2.25e9 = 2.6e-9, multiplied by RELATIVE_COST of the algorithm and by
+#      FLOAT64_COST in float64 (core.batch_work).
 #   "plan": trials x steps x population x spline samples. IWOA on plan_2d (50 x 200 x 50 x 128,
 #      10 circles): 1.65 s / 6.4e7 = 2.6e-8.
 #   "rollout": flights x control steps. 50 flights x 17,537 steps of the outdoor preset:
 #      0.46 s / 8.8e5 = 5.2e-7.
 SECONDS_PER_UNIT = {"population": 2.6e-9, "plan": 2.6e-8, "rollout": 5.2e-7}
+# run time per unit of each algorithm relative to IWOA (benchmarks/RESULTS.md, F1 30-D,
+# 5,000 trials, float32: ms per trial 0.98 IWOA, 1.06 WOA, 2.97 PSO, 6.09 GA, 1.60 ABC,
+# 7.37 ACO_R, 1.77 IABC, 5.00 IGA; the lattice search from Table 4.2's run times, 2.1x IWOA)
+RELATIVE_COST = {"iwoa": 1.0, "woa": 1.1, "pso": 3.0, "ga": 6.2, "abc": 1.6, "aco": 7.5,
+                 "iabc": 1.8, "iga": 5.1, "astar": 2.1}
+FLOAT64_COST = 1.9  # IWOA at 4,500 trials: 13.0 s in float64 against 6.85 s in float32
 
 
 def check_mode(mode: Any, name: str = "compile") -> str:

@@ -343,11 +343,15 @@ def _run_batch(optimizer: Optimizer, keys: jax.Array, problem: Problem, params: 
 run_batch_program = compilation.Program(_run_batch, static_argnums=0, name="run_trials")
 
 
-def batch_work(optimizer: Optimizer, problem: Problem, num_trials: int) -> float:
+def batch_work(optimizer: Optimizer, problem: Problem, num_trials: int,
+               dtype: Any = None) -> float:
     """Units of work of a batch for ``compilation.choose_level``: trials x steps x population
-    x dimension."""
+    x dimension, times the algorithm's cost relative to IWOA and the float64 factor
+    (``dtype``, default the problem's)."""
+    dt = np.dtype(problem.dtype if dtype is None else resolve_dtype(dtype))
     return (float(num_trials) * optimizer.num_steps * optimizer.population_size
-            * problem.num_dims)
+            * problem.num_dims * compilation.RELATIVE_COST.get(optimizer.name, 1.0)
+            * (compilation.FLOAT64_COST if dt == np.float64 else 1.0))
 
 
 def as_key(key_or_seed: Any) -> jax.Array:

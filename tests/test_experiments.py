@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import jiwoa
-from jiwoa.experiments import Arm, run_cell, sweep_param
+from jiwoa.experiments import Arm, run_cell, sweep_param, sweep_params
 
 
 def test_sweep_rows_equal_separate_runs():
@@ -18,6 +18,22 @@ def test_sweep_rows_equal_separate_runs():
         state, _ = jiwoa.run_trials(opt, 9, jiwoa.problems.get("F8"), params, num_trials=4)
         np.testing.assert_allclose(row, np.asarray(state.best_fitness), rtol=1e-5)
     assert not np.allclose(swept[0], swept[2])  # P_alpha changes the search
+
+
+def test_sweep_of_several_functions_in_one_call_equals_one_per_function():
+    values = [0.0, 1.0]
+    names = ("F8", "F1", "F9", "F2")      # 2-D, two 30-D (stacked), 4-D
+    many = sweep_params(Arm("IWOA", "iwoa", {"diagnostics": False}), names, "p_alpha", values,
+                        num_trials=3, num_steps=12, population_size=6, seed=4)
+    assert set(many) == set(names)
+    for name in names:
+        one = sweep_param(Arm("IWOA", "iwoa", {"diagnostics": False}), name, "p_alpha", values,
+                          num_trials=3, num_steps=12, population_size=6, seed=4)
+        assert many[name].shape == (2, 3)
+        np.testing.assert_allclose(many[name], one, rtol=1e-5)
+    with pytest.raises(ValueError, match=r"p_alpha must be in \[0, 1\]"):
+        sweep_params(Arm("IWOA", "iwoa"), names, "p_alpha", [1.5], num_trials=2, num_steps=5,
+                     population_size=4)
 
 
 def test_sweep_validates_values_before_compiling():

@@ -70,6 +70,27 @@ def test_payload_sweep_reports_an_unliftable_payload_without_nan():
         feasibility.payload_sweep(LINE, SCENE, [-1.0], settings=SETTINGS, num_steps=STEPS)
 
 
+def test_payload_flights_is_fly_and_payload_sweep_in_one_call():
+    heavy = float(outdoor().mass) * 1.5
+    flights, ref, rep = feasibility.payload_flights(LINE, SCENE, [0.0, heavy],
+                                                    settings=SETTINGS, num_steps=STEPS)
+    flight, ref1, rep1 = feasibility.fly(LINE, SCENE, settings=SETTINGS, num_steps=STEPS)
+    assert np.asarray(flights.position).shape == (2,) + np.asarray(flight.position).shape
+    np.testing.assert_allclose(np.asarray(flights.position)[0], np.asarray(flight.position),
+                               rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(ref.position), np.asarray(ref1.position), rtol=1e-6)
+    sweep = feasibility.payload_sweep(LINE, SCENE, [0.0, heavy], settings=SETTINGS,
+                                      num_steps=STEPS)
+    np.testing.assert_array_equal(np.asarray(rep.feasible), np.asarray(sweep.feasible))
+    for k in ("max_error", "flight_time", "min_clearance"):
+        np.testing.assert_allclose(np.asarray(getattr(rep, k)), np.asarray(getattr(sweep, k)),
+                                   rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="payloads"):
+        feasibility.payload_flights(LINE, SCENE, [float("nan")], settings=SETTINGS)
+    with pytest.raises(ValueError, match="compile must be one of"):
+        feasibility.payload_flights(LINE, SCENE, [0.0], settings=SETTINGS, compile="slow")
+
+
 def test_settings_and_samples_are_validated():
     with pytest.raises(ValueError, match="dt"):
         feasibility.FlightSettings(dt=0.01)

@@ -46,8 +46,8 @@ from jiwoa.dynamics.vehicle import VehicleParams, crazyflie, outdoor
 from jiwoa.uav.path import segment_clearance
 from jiwoa.uav.scene import Scene
 
-__all__ = ["FlightSettings", "FlightReport", "fly", "fly_batch", "payload_sweep", "horizon",
-           "VEHICLES"]
+__all__ = ["FlightSettings", "FlightReport", "fly", "fly_batch", "payload_sweep",
+           "payload_flights", "horizon", "VEHICLES"]
 
 VEHICLES = {"crazyflie": crazyflie, "outdoor": outdoor}
 
@@ -233,3 +233,36 @@ def payload_sweep(samples, scene: Scene, payloads, *, settings: FlightSettings =
     return payload_program(_level(compile, len(payloads), n), samples, scene,
                            settings.make_vehicle(), gains, settings, n,
                            jnp.asarray(payloads, scene.lower.dtype))
+
+
+def _payload_flights(samples, scene, vehicle, gains, settings, num_steps, payloads):
+    def one(m):
+        flight, ref, report = _fly(samples, scene, vehicle._replace(payload=m), gains, settings,
+                                   num_steps)
+        return flight, ref, report
+    # the reference does not depend on the payload: returned once
+    return jax.vmap(one, out_axes=(0, None, 0))(payloads)
+
+
+payload_flights_program = compilation.Program(_payload_flights, static_argnums=(4, 5),
+                                              name="payload_flights")
+
+
+def payload_flights(samples, scene: Scene, payloads, *,
+                    settings: FlightSettings = FlightSettings(), gains: Gains = Gains(),
+                    num_steps: int | None = None, compile: str = "auto"):
+    """:func:`fly` and :func:`payload_sweep` of one path in ONE compiled call:
+    ``(Flight [P, T, ...], Reference, FlightReport [P])``, one flight per payload mass.
+
+    ``jiwoa plan`` uses it to draw the flown path (payload 0) and sweep the payloads with one
+    program instead of two (a rollout program compiles for 3-5 s)."""
+    compilation.check_mode(compile)
+    samples = jnp.asarray(samples, scene.lower.dtype)
+    _check_samples(samples, scene)
+    payloads = np.asarray(payloads, dtype=np.float64)
+    if payloads.ndim != 1 or not np.all(np.isfinite(payloads)) or np.any(payloads < 0):
+        raise ValueError(f"payloads must be a 1-D list of finite masses >= 0 kg; got {payloads}")
+    n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
+    return payload_flights_program(_level(compile, len(payloads), n), samples, scene,
+                                   settings.make_vehicle(), gains, settings, n,
+                                   jnp.asarray(payloads, scene.lower.dtype))

@@ -106,7 +106,7 @@ def _run_experiment(config, out, *, force, progress):
         path = _cell_path(out, arm.label)
         level = arm_level(arm, config.functions, num_trials=config.num_trials,
                           num_steps=config.num_steps, population_size=config.population_size,
-                          compile=config.compile)
+                          compile=config.compile, dtype=config.dtype)
         found = None if force else _load_cells(path, arm.label, fingerprint, level)
         if progress is not None:
             progress(arm.label + (" (resumed)" if found is not None else ""), found is not None)

@@ -446,10 +446,10 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
 
 
 def flight_steps(study: PlanStudy, names) -> list[str]:
-    """Progress labels of the flight checks (one per planner, then the payload sweep)."""
-    names = list(names)
-    out = [f"flying {n}'s paths" for n in names]
-    return out + ["payload sweep"] if study.flight is not None and study.flight.payloads else out
+    """Progress labels of the flight checks: every planner's paths (one batch), then the
+    reference planner's best path under each payload."""
+    return [f"flying the paths of {len(list(names))} planners",
+            f"flying {study.reference}'s best path with each payload"]
 
 
 def count_steps(study: PlanStudy) -> int:
@@ -483,32 +483,40 @@ def _run_flights(study, scene, results, out, fp, force, progress):
     all_samples = np.concatenate([r.samples for r in results.values()])
     steps = feasibility.horizon(all_samples, settings)
     data = {"num_steps": np.array(steps)}
+    labels = flight_steps(study, results)
+    if progress:
+        progress(labels[0])
+    # every planner's paths in ONE batch (one program, however many planners and trials)
+    t0 = time.perf_counter()
+    rep = jax.block_until_ready(feasibility.fly_batch(all_samples, scene, settings=settings,
+                                                      num_steps=steps, compile=study.compile))
+    seconds = time.perf_counter() - t0
+    start = 0
     for name, res in results.items():
-        if progress:
-            progress(f"flying {name}'s {res.num_trials} paths")
-        t0 = time.perf_counter()
-        rep = jax.block_until_ready(feasibility.fly_batch(res.samples, scene, settings=settings,
-                                                          num_steps=steps,
-                                                          compile=study.compile))
-        data[f"{name}/seconds"] = np.array(time.perf_counter() - t0)
+        part = slice(start, start + res.num_trials)
+        start += res.num_trials
+        # the planner's share of the batch's wall time (by number of paths)
+        data[f"{name}/seconds"] = np.array(seconds * res.num_trials / len(all_samples))
         for k in _REPORT_FIELDS:
-            data[f"{name}/{k}"] = np.asarray(getattr(rep, k))
+            data[f"{name}/{k}"] = np.asarray(getattr(rep, k))[part]
     ref = study.reference if study.reference in results else next(iter(results))
     best = _best_trial(results[ref])
     if best is not None:
         if progress:
-            progress(f"payload sweep on {ref}'s best path")
-        flight, reference, _ = feasibility.fly(results[ref].samples[best], scene,
-                                               settings=settings, num_steps=steps,
-                                               compile=study.compile)
+            progress(labels[1])
+        masses = [float(m) for m in study.flight.payloads]
+        flown = masses if 0.0 in masses else [0.0] + masses   # payload 0: the drawn flight
+        flights_p, reference, sweep_all = feasibility.payload_flights(
+            results[ref].samples[best], scene, flown, settings=settings, num_steps=steps,
+            compile=study.compile)
+        flight = jax.tree_util.tree_map(lambda a: a[flown.index(0.0)], flights_p)
         data["best/time"] = np.asarray(flight.time)
         data["best/flown"] = np.asarray(flight.position)
         data["best/planned"] = np.asarray(reference.position)
         data["best/euler"] = np.asarray(flight.euler)
         data["best/rotor_command"] = np.asarray(flight.rotor_command)
-        sweep = feasibility.payload_sweep(results[ref].samples[best], scene,
-                                          list(study.flight.payloads), settings=settings,
-                                          num_steps=steps, compile=study.compile)
+        keep = np.asarray([flown.index(m) for m in masses])
+        sweep = jax.tree_util.tree_map(lambda a: np.asarray(a)[keep], sweep_all)
         data["payload/mass"] = np.asarray(study.flight.payloads)
         for k in _REPORT_FIELDS:
             data[f"payload/{k}"] = np.asarray(getattr(sweep, k))

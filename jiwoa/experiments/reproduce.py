@@ -7,7 +7,7 @@ and writes one ``REPORT.md`` that holds every section:
 1. ``table42``: Table 4.2, seven algorithms on F1-F9 beside the paper's numbers;
 2. ``table41``: Table 4.1, IWOA's fixed / linear / adaptive inertia weights;
 3. ``shifted``: the seven algorithms on F1s-F6s (optimum moved off the centre);
-4. the P_alpha sweep (vmap over P_alpha, one call per function);
+4. the P_alpha sweep (vmap over P_alpha, every function in one call);
 5. the four path-planning studies of ``configs/plan_*.toml`` (section 6), with ``jiwoa plan``'s
    runner, each into a folder of its own.
 """
@@ -28,7 +28,7 @@ from jiwoa import plotting, problems, report
 from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
 from jiwoa.experiments.plan import load_plan, run_plan
-from jiwoa.experiments.study import Arm, sweep_param
+from jiwoa.experiments.study import Arm, sweep_params
 
 __all__ = ["Settings", "reproduce", "CONFIG_DIR", "EXPERIMENTS"]
 
@@ -100,8 +100,7 @@ def _plan_study(name: str, settings: Settings):
 
 def count_steps(settings: Settings) -> int:
     """How many times :func:`reproduce` calls its ``progress`` (resumed steps included): one
-    per algorithm of each experiment, one per step of each plan study, one per swept
-    function."""
+    per algorithm of each experiment, one per step of each plan study, one for the sweep."""
     from jiwoa.experiments.plan import count_steps as plan_steps
     n = 0
     for name in EXPERIMENTS:
@@ -109,7 +108,7 @@ def count_steps(settings: Settings) -> int:
         n += 0 if config is None else len(config.arms)
     for name in PLANS if settings.plans is None else settings.plans:
         n += plan_steps(_plan_study(name, settings))
-    return n + len(settings.functions or problems.PAPER_FUNCTIONS)
+    return n + 1   # the P_alpha sweep: one call
 
 
 def reproduce(out: str | Path, settings: Settings = Settings(),
@@ -144,15 +143,14 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
     num_steps = settings.num_steps or 500
     sweep = {}
     with jax.enable_x64(dtype == "float64"):
-        for name in names:
-            if progress is not None:
-                progress(f"P_alpha sweep on {name}")
-            final = sweep_param(Arm("IWOA", "iwoa", {"diagnostics": False}), name, "p_alpha",
-                                SWEEP_VALUES, num_trials=settings.sweep_trials,
-                                num_steps=num_steps, population_size=30,
-                                seed=settings.seed or 0, dtype=dtype,
-                                compile=settings.compile)
-            sweep[name] = np.median(final - problems.get(name).optimum, axis=1)
+        if progress is not None:
+            progress(f"P_alpha sweep on {', '.join(names)}")
+        finals = sweep_params(Arm("IWOA", "iwoa", {"diagnostics": False}), names, "p_alpha",
+                              SWEEP_VALUES, num_trials=settings.sweep_trials,
+                              num_steps=num_steps, population_size=30,
+                              seed=settings.seed or 0, dtype=dtype, compile=settings.compile)
+        for name in names:   # every function in one compiled call
+            sweep[name] = np.median(finals[name] - problems.get(name).optimum, axis=1)
     mean_rank = np.mean([stats.rankdata(v) for v in sweep.values()], axis=0)
     plotting.sweep_figure(out / "p_alpha_sweep.png", SWEEP_VALUES, mean_rank, "P_alpha")
     elapsed = time.perf_counter() - started
@@ -172,7 +170,8 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
         lines += [f"{head} (folder `{name}/`)", body, ""]
     lines += ["## P_alpha sweep (IWOA's default)", "",
               f"Median final error over {settings.sweep_trials} trials per value of P_alpha (one "
-              "vmapped call per function), and the mean rank over functions (1 = best).", ""]
+              "compiled call: a vmap over P_alpha for every function), and the mean rank over "
+              "functions (1 = best).", ""]
     header = ["function"] + [f"{v:.1f}" for v in SWEEP_VALUES]
     rows = [[n] + [report.fmt(e, 2) for e in sweep[n]] for n in names]
     rows.append(["mean rank"] + [f"{r:.2f}" for r in mean_rank])

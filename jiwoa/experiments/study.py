@@ -17,7 +17,8 @@ import numpy as np
 
 from jiwoa import algorithms, analysis, compilation, core, problems, sharding
 
-__all__ = ["Arm", "Cell", "run_cell", "run_arm", "run_group", "run_study", "sweep_param"]
+__all__ = ["Arm", "Cell", "run_cell", "run_arm", "run_group", "run_study", "sweep_param",
+           "sweep_params", "arm_level"]
 
 # a floor for log-scale error curves: errors below it (or exactly 0) are drawn at it
 ERROR_FLOOR = 1e-300
@@ -113,18 +114,20 @@ def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
                 compile_source=info.source)
 
 
-def arm_work(optimizer, problem_names, num_trials: int) -> float:
+def arm_work(optimizer, problem_names, num_trials: int, dtype: Any = None) -> float:
     """Units of work of an arm (every problem): ``core.batch_work`` summed over problems."""
-    return sum(core.batch_work(optimizer, problems.get(n), num_trials) for n in problem_names)
+    dt = core.resolve_dtype(dtype)
+    return sum(core.batch_work(optimizer, problems.get(n), num_trials, dt)
+               for n in problem_names)
 
 
 def arm_level(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
-              compile: str = "auto") -> int:
+              compile: str = "auto", dtype: Any = None) -> int:
     """The XLA optimisation level :func:`run_arm` compiles this arm at."""
     optimizer, _ = arm.build(population_size, num_steps)
     padded = sharding.padded_count(num_trials, len(sharding.trial_devices()))
     return compilation.choose_level(compile, "population",
-                                    arm_work(optimizer, tuple(problem_names), padded))
+                                    arm_work(optimizer, tuple(problem_names), padded, dtype))
 
 
 def _run_problems(optimizer, stacked: tuple[bool, ...], keys, problem_list, params):
@@ -174,7 +177,7 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
                          for g in groups)
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     level = compilation.choose_level(compile, "population",
-                                     arm_work(optimizer, names, keys.shape[0]))
+                                     arm_work(optimizer, names, keys.shape[0], dtype))
     compiled, info = run_problems_program.compile(level, optimizer, stacked, keys, problem_list,
                                                   params, label=arm.label)
     compile_s = info.seconds
@@ -276,3 +279,61 @@ def _sweep_batch(optimizer, param: str, keys, problem, params, grid):
 
 
 sweep_program = compilation.Program(_sweep_batch, static_argnums=(0, 1), name="sweep_param")
+
+
+def _sweep_problems(optimizer, param: str, stacked: tuple[bool, ...], keys, problem_list,
+                    params, grid):
+    """:func:`_sweep_batch` of every problem in ONE program (same-dimension problems stacked
+    and run one after the other by ``lax.map``, as in :func:`_run_problems`)."""
+    outs = []
+    for is_stack, problem in zip(stacked, problem_list):
+        if is_stack:
+            outs.append(jax.lax.map(
+                lambda p: _sweep_batch(optimizer, param, keys, p, params, grid), problem))
+        else:
+            outs.append(_sweep_batch(optimizer, param, keys, problem, params, grid)[None])
+    return tuple(outs)
+
+
+sweep_problems_program = compilation.Program(_sweep_problems, static_argnums=(0, 1, 2),
+                                             name="sweep_params")
+
+
+def sweep_params(arm: Arm, problem_names, param: str, values: Iterable[float], *,
+                 num_trials: int, num_steps: int, population_size: int, seed: int = 0,
+                 dtype: Any = None, compile: str = "auto") -> dict[str, np.ndarray]:
+    """:func:`sweep_param` on several problems as ONE compiled call (one program compiles much
+    faster than one per problem): ``{name: [len(values), num_trials]}``, the same numbers as
+    :func:`sweep_param` problem by problem (to float rounding)."""
+    compilation.check_mode(compile)
+    names = tuple(problem_names)
+    optimizer, params = arm.build(population_size, num_steps)
+    if param not in params._fields:
+        raise ValueError(f"unknown parameter {param!r}; accepted: {', '.join(params._fields)}")
+    values = np.asarray(list(values), dtype=np.float64)
+    for v in values:  # validate every value before compiling
+        if optimizer.check_params_fn is not None:
+            optimizer.check_params_fn(params._replace(**{param: float(v)}))
+    for name in names:
+        core.prepare(optimizer, problems.get(name), params, dtype)
+    _, params = core.prepare(optimizer, problems.get(names[0]), params, dtype)
+    dt = core.resolve_dtype(dtype)
+    groups = problems.group_by_dimension(names)
+    stacked = tuple(len(g) > 1 for g in groups)
+    problem_list = tuple(problems.stack(g).with_dtype(dt) if len(g) > 1
+                         else core.prepare(optimizer, problems.get(g[0]), params, dtype)[0]
+                         for g in groups)
+    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
+    grid = jnp.asarray(values, dt)
+    level = compilation.choose_level(
+        compile, "population", len(values) * arm_work(optimizer, names, keys.shape[0], dt))
+    compiled, _ = sweep_problems_program.compile(level, optimizer, param, stacked, keys,
+                                                 problem_list, params, grid,
+                                                 label=f"{param} sweep")
+    outs = compiled(keys, problem_list, params, grid)
+    result = {}
+    for group, out in zip(groups, outs):
+        out = np.asarray(sharding.take(out, num_trials, axis=2), dtype=np.float64)
+        for g, name in enumerate(group):
+            result[name] = out[g]
+    return result
