@@ -18,7 +18,9 @@ Sections (each measured in this run, on this machine):
 3. **Scripts** (each in a subprocess, its peak resident memory read from its own ``VmHWM``):
    the full Table 4.2 (``table42.py``), warehouse path planning (``plan_warehouse.py``), the quadrotor
    rollouts and their gradient (``rollout.py``) and IWOA/WOA throughput in float32 and float64
-   (``throughput.py``); their output is quoted whole.
+   (``throughput.py``), cold and warm latency (``latency.py``: the README example,
+   ``jiwoa plan`` of each scene, ``jiwoa bench`` Table 4.2, ``jiwoa reproduce --quick``) and the
+   compile time of every program (``compile_breakdown.py``); their output is quoted whole.
 
 ``--quick`` shrinks everything (trials 50,500; 1 mealpy trial; smaller script arguments) for a
 smoke run; RESULTS.md says which mode produced it.
@@ -221,6 +223,11 @@ def main() -> None:
         ("IWOA / WOA throughput, float32 and float64",
          ["benchmarks/throughput.py", "--trials", "50,450" if quick else "1,50,450,4500",
           "--repeats", "3", "--mealpy-trials", "1" if quick or args.skip_mealpy else "3"]),
+        ("Latency: cold and warm first answers (README example, jiwoa plan, bench, reproduce)",
+         ["benchmarks/latency.py"] + (["--quick"] if quick else [])
+         + (["--skip-mealpy"] if args.skip_mealpy else [])),
+        ("Compile time of every program at the fast and full levels",
+         ["benchmarks/compile_breakdown.py"]),
     ]
     if quick:
         scripts = scripts[1:]   # the full table takes about a minute even at its best
