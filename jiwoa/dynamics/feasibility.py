@@ -223,6 +223,13 @@ def payload_sweep(samples, scene: Scene, payloads, *, settings: FlightSettings =
     "balanced payload" case. Payloads the rotors cannot lift show up as saturation, large
     tracking errors, or the goal never reached, not as NaN.
     """
+    return payload_program(*_payload_args(samples, scene, payloads, settings, gains,
+                                          num_steps, compile))
+
+
+def _payload_args(samples, scene, payloads, settings, gains, num_steps, compile):
+    """Checked arguments ``(level, samples, scene, vehicle, gains, settings, n, payloads)`` of
+    the payload programs (ValueErrors name the parameter, before anything compiles)."""
     compilation.check_mode(compile)
     samples = jnp.asarray(samples, scene.lower.dtype)
     _check_samples(samples, scene)
@@ -230,9 +237,8 @@ def payload_sweep(samples, scene: Scene, payloads, *, settings: FlightSettings =
     if payloads.ndim != 1 or not np.all(np.isfinite(payloads)) or np.any(payloads < 0):
         raise ValueError(f"payloads must be a 1-D list of finite masses >= 0 kg; got {payloads}")
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
-    return payload_program(_level(compile, len(payloads), n), samples, scene,
-                           settings.make_vehicle(), gains, settings, n,
-                           jnp.asarray(payloads, scene.lower.dtype))
+    return (_level(compile, len(payloads), n), samples, scene, settings.make_vehicle(), gains,
+            settings, n, jnp.asarray(payloads, scene.lower.dtype))
 
 
 def _payload_flights(samples, scene, vehicle, gains, settings, num_steps, payloads):
@@ -256,13 +262,5 @@ def payload_flights(samples, scene: Scene, payloads, *,
 
     ``jiwoa plan`` uses it to draw the flown path (payload 0) and sweep the payloads with one
     program instead of two (a rollout program compiles for 3-5 s)."""
-    compilation.check_mode(compile)
-    samples = jnp.asarray(samples, scene.lower.dtype)
-    _check_samples(samples, scene)
-    payloads = np.asarray(payloads, dtype=np.float64)
-    if payloads.ndim != 1 or not np.all(np.isfinite(payloads)) or np.any(payloads < 0):
-        raise ValueError(f"payloads must be a 1-D list of finite masses >= 0 kg; got {payloads}")
-    n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
-    return payload_flights_program(_level(compile, len(payloads), n), samples, scene,
-                                   settings.make_vehicle(), gains, settings, n,
-                                   jnp.asarray(payloads, scene.lower.dtype))
+    return payload_flights_program(*_payload_args(samples, scene, payloads, settings, gains,
+                                                  num_steps, compile))

@@ -114,6 +114,32 @@ def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
                 compile_source=info.source)
 
 
+def _problem_groups(optimizer, names, params, dtype):
+    """Validate every problem, then group same-dimension ones as stacks (see
+    :func:`_run_problems`): ``(params, groups, stacked, problem_list)``."""
+    for name in names:  # validate every member before compiling anything
+        core.prepare(optimizer, problems.get(name), params, dtype)
+    _, params = core.prepare(optimizer, problems.get(names[0]), params, dtype)
+    dt = core.resolve_dtype(dtype)
+    groups = problems.group_by_dimension(names)
+    stacked = tuple(len(g) > 1 for g in groups)
+    problem_list = tuple(problems.stack(g).with_dtype(dt) if len(g) > 1
+                         else core.prepare(optimizer, problems.get(g[0]), params, dtype)[0]
+                         for g in groups)
+    return params, groups, stacked, problem_list
+
+
+def _sweep_values(optimizer, params, param: str, values) -> np.ndarray:
+    """The swept values as float64, each checked by the algorithm before anything compiles."""
+    if param not in params._fields:
+        raise ValueError(f"unknown parameter {param!r}; accepted: {', '.join(params._fields)}")
+    values = np.asarray(list(values), dtype=np.float64)
+    for v in values:
+        if optimizer.check_params_fn is not None:
+            optimizer.check_params_fn(params._replace(**{param: float(v)}))
+    return values
+
+
 def arm_work(optimizer, problem_names, num_trials: int, dtype: Any = None) -> float:
     """Units of work of an arm (every problem): ``core.batch_work`` summed over problems."""
     dt = core.resolve_dtype(dtype)
@@ -166,15 +192,7 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
     compilation.check_mode(compile)
     names = tuple(problem_names)
     optimizer, params = arm.build(population_size, num_steps)
-    for name in names:  # validate every member before compiling anything
-        core.prepare(optimizer, problems.get(name), params, dtype)
-    _, params = core.prepare(optimizer, problems.get(names[0]), params, dtype)
-    dt = core.resolve_dtype(dtype)
-    groups = problems.group_by_dimension(names)
-    stacked = tuple(len(g) > 1 for g in groups)
-    problem_list = tuple(problems.stack(g).with_dtype(dt) if len(g) > 1
-                         else core.prepare(optimizer, problems.get(g[0]), params, dtype)[0]
-                         for g in groups)
+    params, groups, stacked, problem_list = _problem_groups(optimizer, names, params, dtype)
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     level = compilation.choose_level(compile, "population",
                                      arm_work(optimizer, names, keys.shape[0], dtype))
@@ -251,13 +269,7 @@ def sweep_param(arm: Arm, problem_name: str, param: str, values: Iterable[float]
     """
     compilation.check_mode(compile)
     optimizer, params = arm.build(population_size, num_steps)
-    if param not in params._fields:
-        raise ValueError(f"unknown parameter {param!r}; accepted: {', '.join(params._fields)}")
-    values = np.asarray(list(values), dtype=np.float64)
-    for v in values:  # validate every value before compiling
-        check = optimizer.check_params_fn
-        if check is not None:
-            check(params._replace(**{param: float(v)}))
+    values = _sweep_values(optimizer, params, param, values)
     problem = problems.get(problem_name)
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
@@ -308,21 +320,9 @@ def sweep_params(arm: Arm, problem_names, param: str, values: Iterable[float], *
     compilation.check_mode(compile)
     names = tuple(problem_names)
     optimizer, params = arm.build(population_size, num_steps)
-    if param not in params._fields:
-        raise ValueError(f"unknown parameter {param!r}; accepted: {', '.join(params._fields)}")
-    values = np.asarray(list(values), dtype=np.float64)
-    for v in values:  # validate every value before compiling
-        if optimizer.check_params_fn is not None:
-            optimizer.check_params_fn(params._replace(**{param: float(v)}))
-    for name in names:
-        core.prepare(optimizer, problems.get(name), params, dtype)
-    _, params = core.prepare(optimizer, problems.get(names[0]), params, dtype)
+    values = _sweep_values(optimizer, params, param, values)
+    params, groups, stacked, problem_list = _problem_groups(optimizer, names, params, dtype)
     dt = core.resolve_dtype(dtype)
-    groups = problems.group_by_dimension(names)
-    stacked = tuple(len(g) > 1 for g in groups)
-    problem_list = tuple(problems.stack(g).with_dtype(dt) if len(g) > 1
-                         else core.prepare(optimizer, problems.get(g[0]), params, dtype)[0]
-                         for g in groups)
     keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
     grid = jnp.asarray(values, dt)
     level = compilation.choose_level(
