@@ -55,7 +55,7 @@ MAX_TRIALS = 1_000_000      # trials per batched call (as the planners)
 
 def default_float_dtype() -> np.dtype:
     """The float dtype JAX uses now: float64 when x64 is enabled, else float32."""
-    return np.dtype(jnp.zeros(()).dtype)
+    return np.dtype(jax.dtypes.canonicalize_dtype(np.float64))
 
 
 def resolve_dtype(dtype: Any = None) -> np.dtype:
@@ -160,12 +160,15 @@ class Problem:
         dt = resolve_dtype(dtype)
 
         def cast(leaf):
-            arr = jnp.asarray(leaf)
-            return arr.astype(dt) if jnp.issubdtype(arr.dtype, jnp.floating) else arr
+            if not isinstance(leaf, jax.Array):   # host values: cast on the host, no program
+                arr = np.asarray(leaf)
+                return jax.device_put(arr.astype(dt) if np.issubdtype(arr.dtype, np.floating)
+                                      else arr)
+            return leaf.astype(dt) if jnp.issubdtype(leaf.dtype, jnp.floating) else leaf
 
-        return dataclasses.replace(
-            self, lower=jnp.asarray(self.lower, dt), upper=jnp.asarray(self.upper, dt),
-            data=jax.tree_util.tree_map(cast, self.data))
+        return dataclasses.replace(self, lower=cast(self.lower).astype(dt),
+                                   upper=cast(self.upper).astype(dt),
+                                   data=jax.tree_util.tree_map(cast, self.data))
 
     def point_fitness(self, x: jax.Array) -> jax.Array:
         """The fitness of one point, with ``data`` passed when the problem has any."""
@@ -288,10 +291,14 @@ def _cast_params(params: Any, dtype: np.dtype) -> Any:
     """Floating leaves of ``params`` as arrays of the run dtype (ints and bools untouched)."""
 
     def cast(leaf):
-        arr = jnp.asarray(leaf)
-        if jnp.issubdtype(arr.dtype, jnp.floating) or isinstance(leaf, float):
-            return arr.astype(dtype)
-        return arr
+        if not isinstance(leaf, jax.Array):   # host values: cast on the host, no program
+            arr = np.asarray(leaf)
+            if np.issubdtype(arr.dtype, np.floating) or isinstance(leaf, float):
+                arr = arr.astype(dtype)
+            return jax.device_put(arr)
+        if jnp.issubdtype(leaf.dtype, jnp.floating):
+            return leaf.astype(dtype)
+        return leaf
 
     return jax.tree_util.tree_map(cast, params)
 
@@ -363,7 +370,12 @@ def as_key(key_or_seed: Any) -> jax.Array:
         seed = int(key_or_seed)
         if not -(2**63) <= seed < 2**64:
             raise ValueError(f"seed must fit in 64 bits; got {seed}")
-        return jax.random.key(seed)
+        if jax.config.jax_default_prng_impl != "threefry2x32" or not 0 <= seed < 2**31:
+            return jax.random.key(seed)
+        # jax.random.key(seed) for threefry and a seed in [0, 2**31): key data (0, seed) in
+        # either precision mode (tested equal), built on the host instead of by a program
+        return jax.random.wrap_key_data(jax.device_put(
+            np.asarray([0, seed], dtype=np.uint32)))
     if isinstance(key_or_seed, (jax.Array, np.ndarray)) and key_or_seed.dtype == np.uint32 \
             and key_or_seed.shape == (2,):
         return jax.random.wrap_key_data(jnp.asarray(key_or_seed))
@@ -409,7 +421,7 @@ def trial_key_data(key_or_seed: Any, num_trials: int) -> np.ndarray:
     """
     check_num_trials(num_trials)
     key = as_key(key_or_seed)
-    if jax.random.key_impl(key) != jax.random.key_impl(jax.random.key(0)) or key.shape:
+    if str(jax.random.key_impl(key)) != "threefry2x32" or key.shape:
         keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(
             key, jnp.arange(num_trials, dtype=jnp.uint32))
         return np.asarray(jax.random.key_data(keys))
@@ -423,7 +435,7 @@ def trial_key_data(key_or_seed: Any, num_trials: int) -> np.ndarray:
 def trial_keys(key_or_seed: Any, num_trials: int) -> jax.Array:
     """Keys of trials ``0..num_trials-1``: trial ``i`` gets ``fold_in(key, i)``."""
     data = trial_key_data(key_or_seed, num_trials)
-    return jax.random.wrap_key_data(jnp.asarray(data), impl=jax.random.key_impl(
+    return jax.random.wrap_key_data(jax.device_put(data), impl=jax.random.key_impl(
         as_key(key_or_seed)))
 
 

@@ -58,6 +58,15 @@ def test_fast_and_full_give_the_same_numbers(algorithm):
     assert {2, 3} <= levels
 
 
+def test_seed_keys_built_on_the_host_equal_jax_random_key():
+    for x64 in (False, True):
+        with jax.enable_x64(x64):
+            for seed in (0, 1, 7, 2**31 - 1, 2**31, 2**32 + 5, 2**40, -1, -3, 2**62):
+                want = jax.random.key_data(jax.random.key(seed))
+                got = jax.random.key_data(core.as_key(seed))
+                np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
 def test_trial_keys_on_the_host_equal_jax_fold_in():
     for seed in (0, 7, 2**31 - 1, -3):
         key = jax.random.key(seed)
@@ -79,7 +88,8 @@ _CHILD = textwrap.dedent("""
     import jax.numpy as jnp
     import jiwoa
     from jiwoa import compilation
-    path = jiwoa.enable_compilation_cache()
+    # every program is written (no minimum compile time): the second process must find all
+    path = jiwoa.enable_compilation_cache(min_compile_seconds=0)
     src = "def {name}(x):\\n    return jnp.sum(100 * (x[1:] - x[:-1] ** 2) ** 2 + (x[:-1] - 1) ** 2)"
     scope = {"jnp": jnp}
     exec(src.format(name=sys.argv[1]), scope)   # a new function object each process
