@@ -26,6 +26,7 @@ import numpy as np
 from jax import lax
 
 from jiwoa import compilation
+from jiwoa.ops.random import threefry2x32
 
 __all__ = [
     "Problem",
@@ -393,24 +394,6 @@ def check_num_trials(num_trials: Any) -> int:
     return int(num_trials)
 
 
-def _threefry2x32_np(k1, k2, x1, x2):
-    """Threefry-2x32, 20 rounds (Salmon et al. 2011; the hash of ``jax.random``), in NumPy
-    uint32 arithmetic (wrapping), vectorised over ``x1``/``x2``."""
-    def rotl(x, d):
-        return (x << np.uint32(d)) | (x >> np.uint32(32 - d))
-
-    ks = (k1, k2, k1 ^ k2 ^ np.uint32(0x1BD11BDA))
-    rotations = ((13, 15, 26, 6), (17, 29, 16, 24))
-    x1, x2 = x1 + ks[0], x2 + ks[1]
-    for block in range(5):
-        for r in rotations[block % 2]:
-            x1 = x1 + x2
-            x2 = rotl(x2, r) ^ x1
-        x1 = x1 + ks[(block + 1) % 3]
-        x2 = x2 + ks[(block + 2) % 3] + np.uint32(block + 1)
-    return x1, x2
-
-
 def trial_key_data(key_or_seed: Any, num_trials: int) -> np.ndarray:
     """Raw key data ``uint32[num_trials, 2]`` of trials ``0..num_trials-1``: row ``i`` is
     ``key_data(fold_in(key, i))``, computed on the host.
@@ -420,7 +403,10 @@ def trial_key_data(key_or_seed: Any, num_trials: int) -> np.ndarray:
     ``jax.random.fold_in``) without compiling a program for every trial count.
     """
     check_num_trials(num_trials)
-    key = as_key(key_or_seed)
+    return _fold_on_host(as_key(key_or_seed), num_trials)
+
+
+def _fold_on_host(key: jax.Array, num_trials: int) -> np.ndarray:
     if str(jax.random.key_impl(key)) != "threefry2x32" or key.shape:
         keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(
             key, jnp.arange(num_trials, dtype=jnp.uint32))
@@ -428,15 +414,16 @@ def trial_key_data(key_or_seed: Any, num_trials: int) -> np.ndarray:
     k1, k2 = (np.uint32(v) for v in np.asarray(jax.random.key_data(key), dtype=np.uint32))
     counter = np.arange(num_trials, dtype=np.uint32)
     with np.errstate(over="ignore"):
-        y1, y2 = _threefry2x32_np(k1, k2, np.zeros_like(counter), counter)
+        y1, y2 = threefry2x32(k1, k2, np.zeros_like(counter), counter, uint=np.uint32)
     return np.stack([y1, y2], axis=1)
 
 
 def trial_keys(key_or_seed: Any, num_trials: int) -> jax.Array:
     """Keys of trials ``0..num_trials-1``: trial ``i`` gets ``fold_in(key, i)``."""
-    data = trial_key_data(key_or_seed, num_trials)
-    return jax.random.wrap_key_data(jax.device_put(data), impl=jax.random.key_impl(
-        as_key(key_or_seed)))
+    check_num_trials(num_trials)
+    key = as_key(key_or_seed)
+    return jax.random.wrap_key_data(jax.device_put(_fold_on_host(key, num_trials)),
+                                    impl=jax.random.key_impl(key))
 
 
 def prepare(optimizer: Optimizer, problem: Problem, params: Any = None, dtype: Any = None):

@@ -80,10 +80,9 @@ def trial_keys(key_or_seed: Any, num_trials: int,
     if len(devices) == 1:
         return core.trial_keys(key_or_seed, num_trials)   # (validates num_trials and the key)
     padded = padded_count(core.check_num_trials(num_trials), len(devices))
-    keys = core.trial_keys(key_or_seed, padded)
+    data = core.trial_key_data(key_or_seed, padded)       # host NumPy, no device round trip
     sharding = NamedSharding(trial_mesh(devices), PartitionSpec(TRIALS))
-    data = np.asarray(jax.random.key_data(keys))
-    impl = jax.random.key_impl(keys)
+    impl = jax.random.key_impl(core.as_key(key_or_seed))
     placed = jax.make_array_from_callback(
         data.shape, NamedSharding(sharding.mesh, PartitionSpec(TRIALS, None)),
         lambda index: data[index])

@@ -400,8 +400,7 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
         results: dict[str, planning.PlanResult] = {}
         for name in study.algorithms:
             path = _cell_file(out, name)
-            level = (compilation.FULL_LEVEL if study.compile == "full" else
-                     compilation.FAST_LEVEL if name == "astar" else
+            level = (planning.astar_level(study.compile) if name == "astar" else
                      planning.plan_level(study.compile, study.num_trials, study.num_steps,
                                          study.population_size, study.path_config))
             res = None if force else _load(path, name, fp, level)

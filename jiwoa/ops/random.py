@@ -77,21 +77,25 @@ def index_from_bits(field: jax.Array, num_bits: int, n: int) -> jax.Array:
 _ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 
 
-def _rotl(x, d: int):
-    return (x << _U(d)) | (x >> _U(32 - d))
+def _rotl(x, d: int, uint=_U):
+    return (x << uint(d)) | (x >> uint(32 - d))
 
 
-def threefry2x32(k1, k2, x1, x2):
-    """The Threefry-2x32 block function with 20 rounds, unrolled; all arguments uint32."""
-    ks = (k1, k2, k1 ^ k2 ^ _U(0x1BD11BDA))
+def threefry2x32(k1, k2, x1, x2, uint=_U):
+    """The Threefry-2x32 block function with 20 rounds, unrolled; all arguments uint32.
+
+    ``uint`` makes the constants: ``jnp.uint32`` (default, traced into a program) or
+    ``np.uint32`` to hash NumPy arrays on the host (``jiwoa.core.trial_key_data``; wrap the
+    call in ``np.errstate(over="ignore")``: the additions wrap by design)."""
+    ks = (k1, k2, k1 ^ k2 ^ uint(0x1BD11BDA))
     x1 = x1 + ks[0]
     x2 = x2 + ks[1]
     for block in range(5):
         for r in _ROTATIONS[block % 2]:
             x1 = x1 + x2
-            x2 = _rotl(x2, r) ^ x1
+            x2 = _rotl(x2, r, uint) ^ x1
         x1 = x1 + ks[(block + 1) % 3]
-        x2 = x2 + ks[(block + 2) % 3] + _U(block + 1)
+        x2 = x2 + ks[(block + 2) % 3] + uint(block + 1)
     return x1, x2
 
 

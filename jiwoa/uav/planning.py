@@ -271,6 +271,11 @@ def _grid_box_traced(scene):
     return lo
 
 
+def astar_level(compile: str) -> int:
+    """The XLA level of grid A*: one search, a short run, so "auto" is "fast"."""
+    return compilation.FULL_LEVEL if compile == "full" else compilation.FAST_LEVEL
+
+
 astar_program = compilation.Program(_astar_program, static_argnums=(2, 3), name="grid A*")
 
 
@@ -310,8 +315,7 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
     t0 = time.perf_counter()
     occ = jax.block_until_ready(occupancy(scene, cell, dt, margin))
     occ_s = time.perf_counter() - t0
-    # one search over the grid, a short run: "auto" is "fast"
-    level = compilation.FULL_LEVEL if compile == "full" else compilation.FAST_LEVEL
+    level = astar_level(compile)
     compiled, info = astar_program.compile(level, scene, occ, cell, config, cost, label="grid A*")
     compile_s = occ_s + info.seconds
     t0 = time.perf_counter()
