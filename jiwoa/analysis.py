@@ -1,6 +1,6 @@
 """Host-side statistics of finished runs (NumPy / scipy.stats; never jitted).
 
-Definitions (section 4 and DESIGN.md section 3):
+Definitions (section 4, and jiwoa's readings where the paper is silent):
 
 * **summary**: best (minimum), mean, standard deviation (sample, ddof = 1), median and worst
   (maximum) of the final best-so-far values over trials.

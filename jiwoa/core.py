@@ -1,6 +1,6 @@
 """Core types and runners: Problem, Optimizer, run, run_trials, minimize.
 
-Conventions (DESIGN.md section 2):
+Conventions:
 
 * A :class:`Problem` holds a fitness function of ONE point ``x: [num_dims] -> scalar`` and the
   box ``lower``/``upper``. The library vmaps the fitness over the population. Minimisation
@@ -149,7 +149,7 @@ class Problem:
         return int(np.shape(self.lower)[0])
 
     @property
-    def dim(self) -> int:  # the short name used in DESIGN.md
+    def dim(self) -> int:  # a short alias of num_dims
         return self.num_dims
 
     @property

@@ -59,7 +59,7 @@ def iwoa_alpha(t, T, u, n, p_alpha):
 
     ``2 cos(pi t / 2T)`` when the step's draw ``u ~ U(0,1)`` satisfies ``u <= p_alpha``, else
     ``2 n^2 sin(pi n)`` with ``n ~ U(0,1)``. The paper's "P_alpha(t)" is read as the step's
-    uniform draw ``u`` (DESIGN.md section 3).
+    uniform draw ``u`` (jiwoa's reading).
     """
     return jnp.where(u <= p_alpha, iwoa_alpha_cosine(t, T), iwoa_alpha_random(n))
 

@@ -1,7 +1,7 @@
 """Benchmark functions F1..F9, F1s..F6s: optima, lower bound f*, NumPy oracle, shifted variants.
 
 The oracle (tests/reference/functions_np.py) is an independent float64 NumPy transcription of
-shared/reference/benchmark_constants.md. Each problem's batched fitness is jitted once at module
+the published definitions. Each problem's batched fitness is jitted once at module
 scope and always called with batch sizes from ``BATCH_SIZES``, so each function compiles at most
 once per (batch size, dtype). float64 runs use the ``jax.enable_x64(True)`` context manager, never
 a global switch, since other test modules run in float32 in the same process.

@@ -1,8 +1,8 @@
-"""A*: best-first search on a lattice over the box (DESIGN.md section 3, paper section 4.2).
+"""A*: best-first search on a lattice over the box (paper section 4.2; jiwoa's reading).
 
 A benchmark function has no start, no goal and no path cost, so "A* on F1-F9" (the paper's
-Table 4.2 compares with one) has no standard meaning. This is the honest reading fixed in
-DESIGN.md: an A*-style search of a lattice over the box whose cost-so-far g is 0 and whose
+Table 4.2 compares with one) has no standard meaning. This is the honest reading jiwoa
+fixes: an A*-style search of a lattice over the box whose cost-so-far g is 0 and whose
 heuristic is the fitness itself, f(x) = g + h_f = 0 + fitness(x). A* with g = 0 is greedy
 best-first search (A*: Hart, Nilsson & Raphael 1968).
 
@@ -29,7 +29,7 @@ best-first search (A*: Hart, Nilsson & Raphael 1968).
   An initial point i starts at axis i mod D with sign +. A neighbour clipped onto its parent
   (a parent on the box's face) is evaluated (it is in the budget) but not inserted: it is a
   copy of the parent.
-* **Refinement.** When no neighbour of a step improves the best-so-far, h is halved (DESIGN.md)
+* **Refinement.** When no neighbour of a step improves the best-so-far, h is halved (jiwoa's reading)
   and every node is re-opened on the finer lattice (2D neighbours due, continuing its cyclic
   order). If fewer than N neighbours are due at the start of a step, h is halved first too:
   the coarse lattice around the kept nodes is exhausted.
@@ -297,7 +297,7 @@ def step(config: Config, key, state: State, problem, params):
         filled=~is_parent,
     )
     merged = merge_open_list(expanded, children)
-    # DESIGN.md section 3: h halved when no neighbour improves (the best-so-far)
+    # jiwoa's reading (module docstring): h halved when no neighbour improves (the best-so-far)
     halve = ~(jnp.min(fitness) < state.best_fitness)
     level = level + halve.astype(jnp.int32)
     merged = _reopen_if(halve, merged, D)
@@ -334,6 +334,6 @@ SPEC = AlgorithmSpec(
     step=step,
     choices={},
     check_params=check_params,
-    description="A*-style best-first lattice search with g = 0 (DESIGN.md section 3)",
+    description="A*-style best-first lattice search with g = 0 (jiwoa's reading of the paper's A*)",
 )
 make = SPEC.make

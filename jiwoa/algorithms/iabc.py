@@ -8,7 +8,7 @@ in one random coordinate j, where y is the best point found so far (updated afte
 employed phase, so the onlookers follow the newest best) and C = 1.5, the value Zhu & Kwong
 recommend. It is used in both the employed and the onlooker phase; scouts, greedy selection,
 onlooker probabilities and the budget (exactly N evaluations per step) are ABC's, see
-:mod:`jiwoa.ops.bees`. The paper's "improved ABC" (section 6) is read as GABC (DESIGN.md 3).
+:mod:`jiwoa.ops.bees`. The paper's "improved ABC" (section 6) is read as GABC (jiwoa's reading).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Per whale and step: r1, r2, p ~ U(0,1), l ~ U(-1,1), b = 1; A = 2 a r1 - a, C = 2 r2,
 a = 2 (1 - t/T) for t = 0..T-1; X_rand a random member of the population; all whales move
 synchronously from the positions of step t; positions are clipped to the box; the best position
-found so far is kept (DESIGN.md section 3). The move itself is ``jiwoa.ops.whale.whale_move``,
+found so far is kept (as in Mirjalili's reference code). The move itself is ``jiwoa.ops.whale.whale_move``,
 shared with IWOA: WOA is the whale family with all four of IWOA's changes switched off.
 """
 

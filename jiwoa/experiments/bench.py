@@ -3,7 +3,7 @@
 Each arm (algorithm with its options) runs ALL its functions and trials as ONE compiled call
 (``study.run_arm``: same-dimension functions stacked); its results are written to
 ``DIR/cells/<arm>.npz`` the moment it finishes, so an interrupted run started again with the
-same arguments loads the finished arms and runs only the rest (``--force`` reruns everything). Outputs: ``results.json`` (DESIGN.md section 4),
+same arguments loads the finished arms and runs only the rest (``--force`` reruns everything). Outputs: ``results.json``,
 ``table.csv``, ``REPORT.md`` and figures (convergence curves with interquartile bands, box plots
 of final errors).
 """

@@ -39,8 +39,7 @@ optional many-task section under ``[tasks]`` and the scene under ``[scene]`` (se
 
 Each algorithm's plans are written to ``DIR/cells/<algorithm>.npz`` the moment they finish
 (atomically, with a fingerprint of the resolved config), so a run that is interrupted and
-started again resumes; ``force=True`` reruns everything. Outputs: ``plan.json`` (DESIGN.md
-section 4), ``REPORT.md``, ``paths.png`` (top view; 3-D kinds also ``paths3d.png``) and
+started again resumes; ``force=True`` reruns everything. Outputs: ``plan.json``, ``REPORT.md``, ``paths.png`` (top view; 3-D kinds also ``paths3d.png``) and
 ``convergence.png``.
 """
 
@@ -905,8 +904,8 @@ def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elaps
               "the search box is the straight line). Every algorithm sees the same problem and "
               "starts from the same uniform population of trial i (IWOA: Tent).",
               "- Cost: section 5.5's threat, length and altitude terms with the AHP weights; "
-              "constraint violations as penalties (jiwoa.uav.path); DESIGN.md section 3 fixes "
-              "the readings of the garbled formulas (turning and pitch angles, 1 - cos in the "
+              "constraint violations as penalties (jiwoa.uav.path); jiwoa documents "
+              "its readings of the garbled formulas (turning and pitch angles, 1 - cos in the "
               "altitude cost).",
               "- A*: grid / voxel A* on the occupancy grid with obstacles inflated by the safety "
               "radius, a margin (`astar_margin`, default the cost's d_min) and half a cell "

@@ -2,7 +2,7 @@
 
 The definitions are those of the classic WOA test set (Mirjalili's ``Get_Functions_details.m``,
 where the paper's F1..F9 are that set's F1, F4, F5, F9, F10, F11, F14, F19, F21); constants and
-optima from ``shared/reference/benchmark_constants.md``. Each function takes ONE point
+optima from the same set (Mirjalili, Lewis 2016, Table 1-3). Each function takes ONE point
 ``x: [num_dims]`` and returns a scalar; constants are cast to ``x.dtype`` so float32 and float64
 runs are each exact to their precision.
 

@@ -25,13 +25,13 @@ Everything below is computed on the polyline through those dense samples (segmen
   ``d_{t,t-1}`` its length: ``d cos(pi d_tb / 3 d_min)`` up to ``d_min``,
   ``(sqrt 3 / 3) d cos(pi d_tb / 6 d_min)`` up to ``3 d_min``, 0 beyond.
 * **F2 length** (5.5): the sum of segment lengths.
-* **F3 altitude** (5.5), read as DESIGN.md section 3 fixes it: ``dz^2 / (1 - cos(2 pi (z - H_min)
+* **F3 altitude** (5.5), in jiwoa's reading: ``dz^2 / (1 - cos(2 pi (z - H_min)
   / (H_max - H_min)))``, the denominator floored at ``ALTITUDE_FLOOR`` (the printed ``1 + cos``
   is zero at mid-band). 2-D scenes: F3 = 0.
 * **Constraints** (5.4): altitude band on every sample (3-D); turning angle ``beta_i`` at every
   waypoint, the angle between the horizontal projections of consecutive node segments
   (start, waypoints, goal; for a control-point spline, the curve's points at the node
-  parameters), ``<= max_turn`` (the printed f1/f2 is garbled; DESIGN.md section 3; a segment
+  parameters), ``<= max_turn`` (the printed f1/f2 is garbled; jiwoa's reading; a segment
   shorter than ``TURN_TOLERANCE`` x the box diagonal turns by 0);
   pitch ``atan2(|dz|, |dxy|)`` of every dense segment ``<= max_pitch`` (measured as the climb in
   excess, ``|dz| - tan(max_pitch) |dxy|``); every sample inside the box; no collision.
@@ -428,7 +428,7 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
         z = pts[2]
         dz = seg[2]
         phase = 2.0 * jnp.pi * (b[2] - h0) / (h1 - h0)
-        denom = jnp.maximum(1.0 - jnp.cos(phase), ALTITUDE_FLOOR)   # DESIGN.md 3: 1 - cos
+        denom = jnp.maximum(1.0 - jnp.cos(phase), ALTITUDE_FLOOR)   # the reading above: 1 - cos
         altitude = jnp.sum(dz * dz / denom)                          # F3 (5.5)
         band = outside(h0, h1, z, 0.0)
         band_m = outside(h0, h1, z, m)

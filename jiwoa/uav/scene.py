@@ -56,7 +56,7 @@ class Terrain:
                        + sum_i h_i exp(-((x - x_i) / xs_i)^2 - ((y - y_i) / ys_i)^2)
         z0(x, y) = sin(y + a) + b sin x + c cos(d r) + e cos y + f sin(f r) + g cos y,  r = |(x, y)|
 
-    The peaks are read with x and y in their places (DESIGN.md section 3: the printed formula
+    The peaks are read with x and y in their places (jiwoa's reading: the printed formula
     swaps them). ``coef`` = (a, b, c, d, e, f, g); ``peaks [P, 5]`` = (x, y, h, xs, ys) with a
     mask; ``lipschitz`` bounds |grad ground| everywhere and ``base_lipschitz`` the sinusoid
     part alone (both computed on the host from the coefficients).

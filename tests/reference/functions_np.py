@@ -1,6 +1,6 @@
 """Plain-NumPy float64 oracle for the nine benchmark functions F1..F9 and their shifted variants.
 
-Transcribed independently from ``shared/reference/benchmark_constants.md`` (formulas, constants,
+Transcribed independently from the published definitions of the classic WOA test set (formulas, constants,
 boxes, f*, x*); this module does not import jiwoa. Each function takes ONE point ``x`` of shape
 ``[num_dims]`` (or a batch ``[..., num_dims]``) and returns float64.
 """

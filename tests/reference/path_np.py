@@ -1,7 +1,7 @@
 """Plain-NumPy float64 transcription of the path cost (``jiwoa.uav.path.evaluate``).
 
 Written from the docstrings of ``jiwoa.uav.path`` and sections 5.1-5.5 of the paper, with
-the readings of DESIGN.md section 3; it does not import the jax code. Shared pieces: the
+the readings documented in jiwoa/uav/path.py; it does not import the jax code. Shared pieces: the
 interpolating B-spline sample matrix of ``jiwoa.uav.spline`` (tested against scipy on its own;
 the control-point spline here is built with scipy's ``BSpline.design_matrix``), and the
 scene's host-computed slope bound of the ground's sinusoids (``base_lipschitz``, a number of the
