@@ -15,9 +15,9 @@ The public API, re-exported::
 """
 
 from jiwoa import algorithms, chaos, compilation, problems, schedules
+from jiwoa.api import MinimizeResult, minimize
 from jiwoa.compilation import enable_compilation_cache
-from jiwoa.core import (MinimizeResult, Optimizer, Problem, Trace, minimize, run, run_trials,
-                        trial_keys)
+from jiwoa.core import Optimizer, Problem, Trace, run, run_trials, trial_keys
 
 __version__ = "0.1.0"
 

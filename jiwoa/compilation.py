@@ -77,7 +77,7 @@ import jax
 __all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PER_UNIT",
            "check_mode", "choose_level", "estimate_seconds", "Program", "CompileInfo",
            "default_cache_dir", "enable_compilation_cache", "cache_dir", "cache_stats",
-           "clear_cache", "reporter", "cache_counts"]
+           "clear_cache", "reporter", "cache_counts", "compile_count"]
 
 MODES = ("auto", "fast", "full")
 FAST_LEVEL = 2
@@ -97,7 +97,7 @@ SECONDS_PER_UNIT = {"population": 2.6e-9, "plan": 2.6e-8, "rollout": 5.2e-7}
 # 5,000 trials, float32: ms per trial 0.98 IWOA, 1.06 WOA, 2.97 PSO, 6.09 GA, 1.60 ABC,
 # 7.37 ACO_R, 1.77 IABC, 5.00 IGA; the lattice search from Table 4.2's run times, 2.1x IWOA)
 RELATIVE_COST = {"iwoa": 1.0, "woa": 1.1, "pso": 3.0, "ga": 6.2, "abc": 1.6, "aco": 7.5,
-                 "iabc": 1.8, "iga": 5.1, "astar": 2.1}
+                 "iabc": 1.8, "iga": 5.1, "lattice": 2.1}
 FLOAT64_COST = 1.9  # IWOA at 4,500 trials: 13.0 s in float64 against 6.85 s in float32
 
 
@@ -168,6 +168,32 @@ def _listen() -> None:
         _listening = True
 
 
+_BUILD_EVENT = "/jax/core/compile/backend_compile_duration"  # XLA compile or cache load
+_built = 0
+
+
+def _on_duration(event: str, duration: float, **kwargs) -> None:
+    global _built
+    if event == _BUILD_EVENT:
+        with _lock:
+            _built += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_on_duration)
+
+
+def compile_count() -> int:
+    """XLA programs built in this process since jiwoa was imported: compiled, or loaded from
+    the persistent cache (JAX's ``backend_compile_duration`` monitoring event, which every
+    jitted program, jiwoa's or not, and every eager operation's first call emits).
+
+    Tests use it to show that a call compiled nothing: ``n = compile_count(); f();
+    assert compile_count() == n``.
+    """
+    with _lock:
+        return _built
+
+
 def cache_counts() -> dict:
     """Persistent-cache hits, misses and requests seen in this process since jiwoa first
     compiled a program (JAX's monitoring events)."""
@@ -220,10 +246,6 @@ class Program:
 
     def __call__(self, level: int, *args):
         return self.at(level)(*args)
-
-    def cache_size(self) -> int:
-        """Programs held in memory over every level (tests count compilations with it)."""
-        return sum(j._cache_size() for j in self._jits.values())
 
     def compile(self, level: int, *args, label: str | None = None):
         """Lower and compile for ``args`` at ``level``: ``(compiled, CompileInfo)``.

@@ -1,4 +1,4 @@
-"""Core types and runners: Problem, Optimizer, run, run_trials, minimize.
+"""Core types and runners: Problem, Optimizer, run, run_batch, run_trials.
 
 Conventions:
 
@@ -17,7 +17,6 @@ Conventions:
 from __future__ import annotations
 
 import dataclasses
-import numbers
 from typing import Any, Callable, Hashable, NamedTuple
 
 import jax
@@ -25,18 +24,25 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jiwoa import compilation
-from jiwoa.ops.random import threefry2x32
+from jiwoa import compilation, sharding
+from jiwoa.keys import (MAX_TRIALS, as_key, check_num_trials, is_int, sharded_trial_keys,
+                        trial_key_data, trial_keys)
+from jiwoa.numerics import default_float_dtype, resolve_dtype
 
 __all__ = [
     "Problem",
     "Optimizer",
-    "MinimizeResult",
     "Trace",
     "run",
     "run_trials",
-    "trial_keys",
-    "minimize",
+    "trial_keys",      # trial_keys, as_key, trial_key_data, check_num_trials, MAX_TRIALS:
+    "as_key",          # re-exported from jiwoa.keys
+    "trial_key_data",
+    "check_num_trials",
+    "MAX_TRIALS",
+    "run_batch",
+    "prepare",
+    "batch_work",
     "default_float_dtype",
     "resolve_dtype",
     "validate_bounds",
@@ -47,39 +53,13 @@ __all__ = [
 # multiply-shift arithmetic in uint32 (ops/random.py), exact for up to 2**16 members.
 MAX_POPULATION_SIZE = 65536
 MAX_STEPS = 10_000_000      # iterations per run (int32 step indices; far beyond any study)
-MAX_TRIALS = 1_000_000      # trials per batched call (as the planners)
 
 
 # ----------------------------------------------------------------------------------------------
 # dtype handling
 
 
-def default_float_dtype() -> np.dtype:
-    """The float dtype JAX uses now: float64 when x64 is enabled, else float32."""
-    return np.dtype(jax.dtypes.canonicalize_dtype(np.float64))
-
-
-def resolve_dtype(dtype: Any = None) -> np.dtype:
-    """Turn ``None``/"float32"/"float64"/a dtype into a numpy dtype JAX can honour.
-
-    Raises ValueError when float64 is asked for but JAX runs without x64, instead of letting
-    JAX silently truncate to float32.
-    """
-    if dtype is None:
-        return default_float_dtype()
-    try:
-        dt = np.dtype(dtype)
-    except TypeError as err:
-        raise ValueError(f"dtype must be 'float32' or 'float64'; got {dtype!r}") from err
-    if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
-        raise ValueError(f"dtype must be 'float32' or 'float64'; got {dtype!r}")
-    if dt == np.float64 and not jax.config.jax_enable_x64:
-        raise ValueError(
-            "dtype='float64' needs JAX's 64-bit mode: set JAX_ENABLE_X64=1 in the environment "
-            "before starting Python, or call jax.config.update('jax_enable_x64', True) before "
-            "creating any array."
-        )
-    return dt
+# default_float_dtype and resolve_dtype: jiwoa.numerics (the one dtype policy)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -274,18 +254,14 @@ class Optimizer:
 def validate_counts(population_size: Any, num_steps: Any) -> None:
     """Raise ValueError unless 2 <= population_size <= 65536 and 1 <= num_steps <= 10^7
     (integers; step indices are int32, and a longer run is a mistake, not a study)."""
-    if not _is_int(population_size) or not 2 <= int(population_size) <= MAX_POPULATION_SIZE:
+    if not is_int(population_size) or not 2 <= int(population_size) <= MAX_POPULATION_SIZE:
         raise ValueError(
             f"population_size must be an integer in [2, {MAX_POPULATION_SIZE}]; "
             f"got {population_size!r}"
         )
-    if not _is_int(num_steps) or not 1 <= int(num_steps) <= MAX_STEPS:
+    if not is_int(num_steps) or not 1 <= int(num_steps) <= MAX_STEPS:
         raise ValueError(f"num_steps must be an integer in [1, {MAX_STEPS}] (>= 1); got "
                          f"{num_steps!r}")
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def _cast_params(params: Any, dtype: np.dtype) -> Any:
@@ -343,12 +319,19 @@ def run(optimizer: Optimizer, key: jax.Array, problem: Problem, params: Any = No
     return state, Trace(curve=curve, info=info)
 
 
-def _run_batch(optimizer: Optimizer, keys: jax.Array, problem: Problem, params: Any):
+def run_batch(optimizer: Optimizer, keys: jax.Array, problem: Problem, params: Any):
+    """``vmap(run)`` over a batch of trial keys, not jitted: the building block of every
+    batched program (the studies and planners compose it inside their own programs).
+
+    ``keys`` is ``[num_trials]`` typed keys (:func:`jiwoa.keys.trial_keys`); ``problem`` and
+    ``params`` must already be validated and cast (:func:`prepare`). Returns ``(final_state,
+    trace)`` with a leading trial axis.
+    """
     return jax.vmap(run, in_axes=(None, 0, None, None))(optimizer, keys, problem, params)
 
 
 # jit(vmap(run)) once per XLA optimisation level (jiwoa.compilation)
-run_batch_program = compilation.Program(_run_batch, static_argnums=0, name="run_trials")
+run_batch_program = compilation.Program(run_batch, static_argnums=0, name="run_trials")
 
 
 def batch_work(optimizer: Optimizer, problem: Problem, num_trials: int,
@@ -360,70 +343,6 @@ def batch_work(optimizer: Optimizer, problem: Problem, num_trials: int,
     return (float(num_trials) * optimizer.num_steps * optimizer.population_size
             * problem.num_dims * compilation.RELATIVE_COST.get(optimizer.name, 1.0)
             * (compilation.FLOAT64_COST if dt == np.float64 else 1.0))
-
-
-def as_key(key_or_seed: Any) -> jax.Array:
-    """A typed threefry key from an int seed, a typed key, or a legacy uint32[2] key."""
-    if isinstance(key_or_seed, jax.Array) and jnp.issubdtype(key_or_seed.dtype,
-                                                             jax.dtypes.prng_key):
-        return key_or_seed
-    if _is_int(key_or_seed) or isinstance(key_or_seed, np.integer):
-        seed = int(key_or_seed)
-        if not -(2**63) <= seed < 2**64:
-            raise ValueError(f"seed must fit in 64 bits; got {seed}")
-        if jax.config.jax_default_prng_impl != "threefry2x32" or not 0 <= seed < 2**31:
-            return jax.random.key(seed)
-        # jax.random.key(seed) for threefry and a seed in [0, 2**31): key data (0, seed) in
-        # either precision mode (tested equal), built on the host instead of by a program
-        return jax.random.wrap_key_data(jax.device_put(
-            np.asarray([0, seed], dtype=np.uint32)))
-    if isinstance(key_or_seed, (jax.Array, np.ndarray)) and key_or_seed.dtype == np.uint32 \
-            and key_or_seed.shape == (2,):
-        return jax.random.wrap_key_data(jnp.asarray(key_or_seed))
-    raise TypeError(
-        "key must be an int seed, a jax.random.key or a legacy uint32[2] key; got "
-        f"{type(key_or_seed).__name__} {key_or_seed!r}"
-    )
-
-
-def check_num_trials(num_trials: Any) -> int:
-    """ValueError naming the range unless ``num_trials`` is an integer in [1, MAX_TRIALS]."""
-    if not _is_int(num_trials) or not 1 <= num_trials <= MAX_TRIALS:
-        raise ValueError(f"num_trials must be an integer in [1, {MAX_TRIALS}] (>= 1); got "
-                         f"{num_trials!r}")
-    return int(num_trials)
-
-
-def trial_key_data(key_or_seed: Any, num_trials: int) -> np.ndarray:
-    """Raw key data ``uint32[num_trials, 2]`` of trials ``0..num_trials-1``: row ``i`` is
-    ``key_data(fold_in(key, i))``, computed on the host.
-
-    ``jax.random.fold_in(key, i)`` for a threefry key is the Threefry-2x32 hash of the counter
-    ``(0, i)`` under the key; evaluating it in NumPy gives the same bits (tested against
-    ``jax.random.fold_in``) without compiling a program for every trial count.
-    """
-    check_num_trials(num_trials)
-    return _fold_on_host(as_key(key_or_seed), num_trials)
-
-
-def _fold_on_host(key: jax.Array, num_trials: int) -> np.ndarray:
-    if str(jax.random.key_impl(key)) != "threefry2x32" or key.shape:
-        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(
-            key, jnp.arange(num_trials, dtype=jnp.uint32))
-        return np.asarray(jax.random.key_data(keys))
-    k1, k2 = (np.uint32(v) for v in np.asarray(jax.random.key_data(key), dtype=np.uint32))
-    counter = np.arange(num_trials, dtype=np.uint32)
-    with np.errstate(over="ignore"):
-        y1, y2 = threefry2x32(k1, k2, np.zeros_like(counter), counter, uint=np.uint32)
-    return np.stack([y1, y2], axis=1)
-
-
-def trial_keys(key_or_seed: Any, num_trials: int) -> jax.Array:
-    """Keys of trials ``0..num_trials-1``: trial ``i`` gets ``fold_in(key, i)``."""
-    check_num_trials(num_trials)
-    key = as_key(key_or_seed)
-    return jax.random.wrap_key_data(jax.device_put(_fold_on_host(key, num_trials)),
-                                    impl=jax.random.key_impl(key))
 
 
 def prepare(optimizer: Optimizer, problem: Problem, params: Any = None, dtype: Any = None):
@@ -478,107 +397,13 @@ def run_trials(
     Returns:
       ``(final_state, trace)``, each leaf with a leading ``[num_trials]`` axis.
     """
-    from jiwoa import sharding
     compilation.check_mode(compile)
-    keys = sharding.trial_keys(key, num_trials, devices)  # validates num_trials and the key
+    keys = sharded_trial_keys(key, num_trials, devices)  # validates num_trials and the key
     problem, params = prepare(optimizer, problem, params, dtype)
     level = compilation.choose_level(compile, "population",
                                      batch_work(optimizer, problem, keys.shape[0]))
     return sharding.take(run_batch_program(level, optimizer, keys, problem, params), num_trials)
 
 
-# ----------------------------------------------------------------------------------------------
-# minimize
-
-
-class MinimizeResult(NamedTuple):
-    """What :func:`minimize` returns (numpy arrays, on the host).
-
-    Attributes:
-      best_position: ``[num_dims]``, or ``[num_trials, num_dims]`` when ``num_trials > 1``.
-      best_fitness: scalar, or ``[num_trials]``.
-      curve: best-so-far per step including the initial population, ``[num_steps + 1]`` or
-        ``[num_trials, num_steps + 1]``.
-      num_evals: fitness evaluations per trial.
-      algorithm: the algorithm's name.
-      trace: the full :class:`Trace` (numpy), for diagnostics.
-    """
-
-    best_position: np.ndarray
-    best_fitness: np.ndarray
-    curve: np.ndarray
-    num_evals: np.ndarray
-    algorithm: str
-    trace: Any
-
-
-def minimize(
-    fun: Callable[[jax.Array], jax.Array],
-    bounds: Any,
-    algorithm: str = "iwoa",
-    population_size: int = 30,
-    num_steps: int = 500,
-    num_trials: int = 1,
-    seed: int = 0,
-    dtype: Any = None,
-    compile: str = "auto",
-    **options: Any,
-) -> MinimizeResult:
-    """Minimise ``fun`` over a box with one call.
-
-    Args:
-      fun: fitness of ONE point ``x: [num_dims] -> scalar``, written with ``jax.numpy``.
-      bounds: a sequence of ``(low, high)`` pairs, one per dimension.
-      algorithm: a name from ``jiwoa.algorithms.names()``.
-      population_size: whales (or particles, ...) per trial, in [2, 65536].
-      num_steps: iterations T >= 1.
-      num_trials: independent trials run as one batch; trial ``i`` uses ``fold_in(key(seed), i)``.
-      seed: integer seed.
-      dtype: "float32" (default unless x64 is on) or "float64" (needs ``JAX_ENABLE_X64=1``).
-      compile: "auto" (default), "fast" or "full": the XLA optimisation level
-        (:mod:`jiwoa.compilation`; "auto" compiles small batches fast and big ones in full).
-        With :func:`jiwoa.enable_compilation_cache` a program compiled once is loaded from
-        disk in later processes.
-      **options: the algorithm's config fields (e.g. ``weight="linear"`` for IWOA) and params
-        (e.g. ``p_alpha=0.3``); an unknown name raises ValueError listing the accepted ones.
-
-    Example:
-      >>> import jax.numpy as jnp, jiwoa
-      >>> res = jiwoa.minimize(lambda x: jnp.sum(x ** 2), [(-5.0, 5.0)] * 3, num_steps=100)
-      >>> float(res.best_fitness) < 1e-6
-      True
-    """
-    from jiwoa import algorithms  # late import: algorithms import core
-
-    spec = algorithms.get(algorithm)
-    compilation.check_mode(compile)
-    try:
-        pairs = [tuple(b) for b in bounds]
-    except TypeError as err:
-        raise ValueError("bounds must be a sequence of (low, high) pairs") from err
-    if not pairs or any(len(p) != 2 for p in pairs):
-        raise ValueError("bounds must be a non-empty sequence of (low, high) pairs")
-    try:
-        arr = np.asarray(pairs, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"bounds must hold numbers; got {bounds!r}") from err
-    lower, upper = validate_bounds(arr[:, 0], arr[:, 1])
-    if not callable(fun):
-        raise TypeError(f"fun must be callable; got {type(fun).__name__}")
-    optimizer, params = spec.build(population_size=population_size, num_steps=num_steps, **options)
-    dt = resolve_dtype(dtype)
-    problem = Problem(fitness=fun, lower=lower, upper=upper, name=getattr(fun, "__name__", "fun"))
-    state, trace = run_trials(optimizer, seed, problem, params, num_trials=num_trials, dtype=dt,
-                              compile=compile)
-    curve = np.asarray(trace.curve)
-    to_np = lambda tree: jax.tree_util.tree_map(np.asarray, tree)  # noqa: E731
-    best_position = np.asarray(state.best_position)
-    best_fitness = np.asarray(state.best_fitness)
-    num_evals = np.asarray(state.num_evals)
-    trace = to_np(trace)
-    if num_trials == 1:
-        best_position, best_fitness, curve, num_evals = (
-            best_position[0], best_fitness[0], curve[0], num_evals[0])
-        trace = jax.tree_util.tree_map(lambda a: a[0], trace)
-    return MinimizeResult(best_position, best_fitness, curve, num_evals, optimizer.name, trace)
-
+_run_batch = run_batch  # TEMPORARY alias while callers move (removed before commit)
+_is_int = is_int        # TEMPORARY

@@ -2,10 +2,11 @@
 
 Every batched runner of jiwoa (:func:`jiwoa.run_trials`, the experiment cells and arms, the
 path planners) computes ``num_trials`` independent trials as one vmapped program whose only
-per-trial input is the trial keys ``fold_in(key, i)``. :func:`trial_keys` builds those keys
-for a trial count padded up to a multiple of the number of devices (the padding trials are
-trials ``num_trials .. padded - 1`` of the same stream, computed and then dropped) and places
-them with ``NamedSharding(Mesh(devices, ("trials",)), P("trials"))``. ``jax.jit`` then
+per-trial input is the trial keys ``fold_in(key, i)``. :func:`jiwoa.keys.sharded_trial_keys`
+builds those keys for a trial count padded up to a multiple of the number of devices
+(:func:`padded_count`; the padding trials are trials ``num_trials .. padded - 1`` of the same
+stream, computed and then dropped) and :func:`place_rows` places them with
+``NamedSharding(Mesh(devices, ("trials",)), P("trials"))``. ``jax.jit`` then
 partitions the whole program along the trial axis (GSPMD): each device runs its block of
 trials, and the other inputs (problem, params) are replicated. :func:`take` drops the
 padding and brings the result to the host.
@@ -22,6 +23,8 @@ the first K; ``JIWOA_DEVICES=1`` turns sharding off. On several hosts, call
 list, every process builds the same keys (they are a function of the seed), each holds the
 blocks of its own devices (``jax.make_array_from_callback``), and :func:`take` gathers the
 result on every process.
+
+A leaf of the house: it imports nothing from jiwoa.
 """
 
 from __future__ import annotations
@@ -31,9 +34,10 @@ from typing import Any, Sequence
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-__all__ = ["TRIALS", "trial_devices", "trial_mesh", "padded_count", "trial_keys", "take"]
+__all__ = ["TRIALS", "trial_devices", "trial_mesh", "padded_count", "place_rows", "take"]
 
 TRIALS = "trials"
 
@@ -68,30 +72,23 @@ def padded_count(num_trials: int, num_devices: int) -> int:
     return -(-int(num_trials) // int(num_devices)) * int(num_devices)
 
 
-def trial_keys(key_or_seed: Any, num_trials: int,
-               devices: Sequence[Any] | None = None) -> jax.Array:
-    """Keys of trials ``0 .. padded - 1`` (``fold_in(key, i)``), sharded over the devices.
+def place_rows(data: np.ndarray, devices: Sequence[Any] | None = None) -> jax.Array:
+    """A host array split along its leading axis over the devices (``P("trials")``).
 
-    ``padded = padded_count(num_trials, len(devices))``; with one device this is exactly
-    :func:`jiwoa.core.trial_keys` (unsharded, unpadded).
+    ``data.shape[0]`` must be a multiple of the device count (:func:`padded_count`). Each
+    process places the blocks of its own devices (``jax.make_array_from_callback``).
     """
-    from jiwoa import core  # (core imports this module)
-    devices = trial_devices(devices)
-    if len(devices) == 1:
-        return core.trial_keys(key_or_seed, num_trials)   # (validates num_trials and the key)
-    padded = padded_count(core.check_num_trials(num_trials), len(devices))
-    data = core.trial_key_data(key_or_seed, padded)       # host NumPy, no device round trip
-    sharding = NamedSharding(trial_mesh(devices), PartitionSpec(TRIALS))
-    impl = jax.random.key_impl(core.as_key(key_or_seed))
-    placed = jax.make_array_from_callback(
-        data.shape, NamedSharding(sharding.mesh, PartitionSpec(TRIALS, None)),
-        lambda index: data[index])
-    return jax.random.wrap_key_data(placed, impl=impl)
+    mesh = trial_mesh(devices)
+    if data.shape[0] % mesh.size:
+        raise ValueError(f"the leading axis ({data.shape[0]}) must be a multiple of the "
+                         f"device count ({mesh.size}); pad it with padded_count")
+    spec = PartitionSpec(TRIALS, *([None] * (data.ndim - 1)))
+    return jax.make_array_from_callback(data.shape, NamedSharding(mesh, spec),
+                                        lambda index: data[index])
 
 
 def _host(x):
     if isinstance(x, jax.Array) and not x.is_fully_addressable:
-        from jax.experimental import multihost_utils
         return np.asarray(multihost_utils.process_allgather(x, tiled=True))
     return x
 
@@ -106,3 +103,8 @@ def take(tree: Any, num_trials: int, axis: int = 0) -> Any:
         index = (slice(None),) * axis + (slice(0, num_trials),)
         return x[index]
     return jax.tree_util.tree_map(one, tree)
+
+
+def trial_keys(key_or_seed, num_trials, devices=None):  # TEMPORARY shim while callers move
+    from jiwoa import keys
+    return keys.sharded_trial_keys(key_or_seed, num_trials, devices)

@@ -220,7 +220,7 @@ def test_step_matches_numpy(case, population_size):
             fired = abc_np.scout(np.asarray(state.trials), limit) is not None
             assert int(info.scouted) == int(fired)
             assert int(new_state.num_evals) == int(state.num_evals) + population_size
-            assert int(new_state.step) == t + 1
+            assert int(new_state.iteration) == t + 1
             state = new_state
     if "scout" in case:
         assert trials.max() > limit  # the first step did re-seed a source

@@ -168,7 +168,7 @@ def test_step_matches_numpy_transcription(t):
     assert np.all(np.diff(np.asarray(new_state.fitness)) >= 0)  # sorted after a step
     assert float(new_state.best_fitness) == float(new_state.fitness[0])
     assert int(new_state.num_evals) == int(state.num_evals) + K
-    assert int(new_state.step) == t + 1
+    assert int(new_state.iteration) == t + 1
     assert np.isfinite(float(info.mean_sigma)) and float(info.mean_sigma) > 0
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jiwoa
-from jiwoa import core
+from jiwoa import compilation
 
 
 def sphere(x):
@@ -48,9 +48,9 @@ def test_minimize_float64():
 
 def _no_compile(fn):
     """Run fn, which must raise, and check that nothing was compiled meanwhile."""
-    before = core.run_batch_program.cache_size()
+    before = compilation.compile_count()
     fn()
-    assert core.run_batch_program.cache_size() == before
+    assert compilation.compile_count() == before
 
 
 @pytest.mark.parametrize("kwargs,match", [

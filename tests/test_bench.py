@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jiwoa import core
+from jiwoa import compilation
 from jiwoa.experiments import study
 from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import ConfigError, load_config, parse_config
@@ -19,7 +19,7 @@ BASE = {"functions": ["F8", "F9"], "algorithms": ["woa", "iwoa"], "num_trials": 
 
 
 def _compiles():
-    return core.run_batch_program.cache_size() + study.run_problems_program.cache_size()
+    return compilation.compile_count()
 
 
 @pytest.mark.parametrize("change,match", [

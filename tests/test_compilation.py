@@ -34,14 +34,14 @@ def test_modes_and_the_auto_rule():
 
 
 def test_bad_compile_mode_fails_before_compiling():
-    before = core.run_batch_program.cache_size()
+    before = compilation.compile_count()
     with pytest.raises(ValueError, match="compile must be one of"):
         jiwoa.minimize(lambda x: jnp.sum(x ** 2), [(-1.0, 1.0)] * 2, num_steps=3,
                        compile="quick")
     opt = algorithms.get("woa").make(population_size=4, num_steps=3)
     with pytest.raises(ValueError, match="compile must be one of"):
         jiwoa.run_trials(opt, 0, problems.get("F1"), num_trials=2, compile="max")
-    assert core.run_batch_program.cache_size() == before
+    assert compilation.compile_count() == before
 
 
 @pytest.mark.parametrize("algorithm", ["iwoa", "pso"])

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import jiwoa
-from jiwoa import core
+from jiwoa import compilation, core
 import jiwoa.ops.population  # noqa: F401
 
 POP, STEPS = 8, 12
@@ -113,7 +113,7 @@ def test_new_params_reuse_the_compiled_program(name):
     spec = jiwoa.algorithms.get(name)
     opt = optimizer(name)
     jiwoa.run_trials(opt, 0, PROBLEM, num_trials=2)
-    before = core.run_batch_program.cache_size()
+    before = compilation.compile_count()
     defaults = spec.params()
     changed = defaults._replace(**{f: getattr(defaults, f) * 0.5 for f in spec.params_fields
                                    if isinstance(getattr(defaults, f), float)})
@@ -121,7 +121,7 @@ def test_new_params_reuse_the_compiled_program(name):
     a, _ = jiwoa.run_trials(opt, 0, PROBLEM, changed, num_trials=2)
     # a new Optimizer object with an equal config reuses the program too
     b, _ = jiwoa.run_trials(spec.make(POP, STEPS), 0, PROBLEM, changed, num_trials=2)
-    assert core.run_batch_program.cache_size() == before
+    assert compilation.compile_count() == before
     np.testing.assert_array_equal(np.asarray(a.positions), np.asarray(b.positions))
 
 

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import jiwoa
-from jiwoa import core
+from jiwoa import compilation
 from jiwoa.experiments.config import ConfigError, load_config, parse_config
 from jiwoa.experiments.plan import PlanConfigError, parse_plan
 from jiwoa.uav.scene import SceneError, parse_scene
@@ -86,12 +86,12 @@ NAMES = {"bounds": ("bounds", "lower", "upper"), "population_size": ("population
 @given(hostile=HOSTILE)
 def test_one_hostile_argument_to_minimize_is_named_before_compiling(hostile):
     name, value = hostile
-    before = core.run_batch_program.cache_size()
+    before = compilation.compile_count()
     with pytest.raises((ValueError, TypeError)) as info:
         jiwoa.minimize(sphere, **dict(VALID, **{name: value}))
     assert any(n in str(info.value) for n in NAMES[name]), (name, value, str(info.value))
     assert not type(info.value).__module__.startswith("jax")
-    assert core.run_batch_program.cache_size() == before   # nothing was compiled
+    assert compilation.compile_count() == before   # nothing was compiled
 
 
 BAD_OBJECTIVES = [(lambda x: x * 2.0, "scalar"), (lambda x: (x[0], x[1]), "scalar"),

@@ -214,7 +214,7 @@ def test_step_matches_numpy(name, n, t):
     np.testing.assert_allclose(float(info.mutation_probability), pms.mean(), rtol=1e-12)
     assert new_state.positions.shape == (n, D)  # an odd n drops the last child
     assert int(new_state.num_evals) == int(state.num_evals) + n
-    assert int(new_state.step) == t + 1
+    assert int(new_state.iteration) == t + 1
 
 
 @pytest.mark.parametrize("name", ["ga", "iga"])

@@ -93,7 +93,7 @@ def test_step_matches_numpy(t):
         problem, p = jiwoa.core.prepare(opt, _problem(), params, "float64")
         state = opt.init(jax.random.key(1), problem, p)
         state, _ = _step(opt, jax.random.key(50), state, problem, p)  # nonzero velocities
-        state = state._replace(step=jnp.asarray(t, jnp.int32))
+        state = state._replace(iteration=jnp.asarray(t, jnp.int32))
         key = jax.random.key(100 + t)
         new_state, info = _step(opt, key, state, problem, p)
         r1, r2 = mod.draw(key, N, D, jnp.float64)
@@ -108,7 +108,7 @@ def test_step_matches_numpy(t):
                                    atol=1e-12, err_msg=name)
     np.testing.assert_allclose(float(info.inertia), w, rtol=1e-12)
     assert int(new_state.num_evals) == int(state.num_evals) + N
-    assert int(new_state.step) == t + 1
+    assert int(new_state.iteration) == t + 1
 
 
 def test_first_step_from_zero_velocity_keeps_the_leader():
@@ -144,6 +144,6 @@ def test_check_params_rejects(field, value):
 def test_state_layout():
     state = mod.make(N, 3).init(jax.random.key(0), _problem().with_dtype("float32"),
                                 mod.Params())
-    for field in ("positions", "best_position", "best_fitness", "num_evals", "step"):
+    for field in ("positions", "best_position", "best_fitness", "num_evals", "iteration"):
         assert hasattr(state, field)
     assert state.num_evals.dtype == np.int32 and int(state.num_evals) == N

@@ -139,7 +139,7 @@ def test_step_matches_numpy_transcription(case, t):
         params = jiwoa.algorithms.get("iwoa").params(p_alpha=0.4, b=1.0)
         params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), params)
         state = opt.init(jax.random.key(1), problem, params)
-        state = state._replace(step=jnp.asarray(t, jnp.int32))
+        state = state._replace(iteration=jnp.asarray(t, jnp.int32))
         key = jax.random.key(100 + t)
         new_state, info = jax.jit(opt.step)(key, state, problem, params)
         draws, extra = whale.draw_whales(key, N, jnp.float64, cfg.coefficient == "random",
@@ -167,7 +167,7 @@ def test_step_matches_numpy_transcription(case, t):
     expect_best = min(float(state.best_fitness), fit.min())
     np.testing.assert_allclose(float(new_state.best_fitness), expect_best, rtol=1e-12)
     assert int(new_state.num_evals) == int(state.num_evals) + N
-    assert int(new_state.step) == t + 1
+    assert int(new_state.iteration) == t + 1
 
 
 def test_iwoa_with_every_change_off_is_woa():

@@ -1,13 +1,84 @@
-"""AlgorithmSpec: how an algorithm module describes itself to the registry."""
+"""AlgorithmSpec: how an algorithm module describes itself to the registry.
+
+Every algorithm module exports the same names: ``Config``, ``Params``, ``State``, ``StepInfo``,
+``init``, ``step``, ``SPEC`` (and ``make = SPEC.make``). The spec declares the accepted range
+of every parameter (:class:`Range`); one checker, :class:`ParamsCheck`, turns the declaration
+into the ValueError a user sees, before anything is compiled.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Callable, Mapping
+
+import jax
+import numpy as np
 
 from jiwoa.core import Optimizer, validate_counts
 
-__all__ = ["AlgorithmSpec"]
+__all__ = ["AlgorithmSpec", "Range", "ParamsCheck"]
+
+
+def _num(x: float) -> str:
+    return "inf" if x == math.inf else "-inf" if x == -math.inf else f"{x:g}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The accepted values of one parameter: a finite number in an interval.
+
+    ``low``/``high`` are closed unless ``low_open``/``high_open`` (an infinite end is always
+    open); ``note`` is a short explanation appended to the error message.
+    """
+
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+    note: str = ""
+
+    def interval(self) -> str:
+        left = "(" if self.low_open or self.low == -math.inf else "["
+        right = ")" if self.high_open or self.high == math.inf else "]"
+        return f"{left}{_num(self.low)}, {_num(self.high)}{right}"
+
+    def holds(self, arr: np.ndarray) -> bool:
+        above = arr > self.low if self.low_open else arr >= self.low
+        below = arr < self.high if self.high_open else arr <= self.high
+        return bool(np.all(np.isfinite(arr) & above & below))
+
+    def message(self, name: str, value: Any) -> str:
+        note = f" ({self.note})" if self.note else ""
+        if self.low == -math.inf and self.high == math.inf:
+            return f"{name} must be finite{note}; got {value!r}"
+        return f"{name} must be in {self.interval()}{note}; got {value!r}"
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamsCheck:
+    """The parameter check of an algorithm, built from its declared ranges (hashable, so an
+    :class:`Optimizer` holding it stays a static argument of ``jax.jit``).
+
+    Raises TypeError for params of another type, ValueError naming the first parameter out
+    of its range. Traced values (inside ``jit``/``vmap``) are skipped: they are checked where
+    they enter, as host numbers.
+    """
+
+    params_type: type
+    ranges: tuple[tuple[str, Range], ...]
+
+    def __call__(self, params: Any) -> None:
+        if not isinstance(params, self.params_type):
+            where = self.params_type.__module__.rsplit(".", 1)[-1]
+            raise TypeError(f"params must be {where}.{self.params_type.__name__}; got "
+                            f"{type(params).__name__}")
+        for name, rng in self.ranges:
+            value = getattr(params, name)
+            if isinstance(value, jax.core.Tracer):
+                continue
+            if not rng.holds(np.asarray(value, dtype=np.float64)):
+                raise ValueError(rng.message(name, value))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -16,25 +87,39 @@ class AlgorithmSpec:
 
     Attributes:
       name: registry name.
+      label: the name in reports and in the paper's tables (``IWOA``, ``A*``, ...).
       config_type: NamedTuple of static settings; has ``population_size`` and ``num_steps``.
       params_type: NamedTuple of dynamic numbers with defaults.
       init, step: ``init(config, key, problem, params)``, ``step(config, key, state, problem,
         params)``.
       choices: accepted values of the string-valued config fields.
       fixed: config fields the algorithm pins (WOA pins all four IWOA changes off).
-      check_params: raises ValueError for out-of-range params.
+      ranges: accepted range of each param (:class:`Range`); params not named are not checked.
+      aliases: other registry names of the same algorithm (an old name kept working).
       description: one line for reports.
     """
 
     name: str
+    label: str
     config_type: type
     params_type: type
     init: Callable
     step: Callable
     choices: Mapping[str, tuple] = dataclasses.field(default_factory=dict)
     fixed: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    check_params: Callable | None = None
+    ranges: Mapping[str, Range] = dataclasses.field(default_factory=dict)
+    aliases: tuple[str, ...] = ()
     description: str = ""
+
+    def __post_init__(self):
+        unknown = [k for k in self.ranges if k not in self.params_type._fields]
+        if unknown:
+            raise ValueError(f"ranges of algorithm {self.name!r} name unknown params: {unknown}")
+
+    @property
+    def check_params(self) -> ParamsCheck:
+        """The check of this algorithm's params (from :attr:`ranges`)."""
+        return ParamsCheck(self.params_type, tuple(self.ranges.items()))
 
     @property
     def config_fields(self) -> tuple[str, ...]:
@@ -72,8 +157,7 @@ class AlgorithmSpec:
                     f"{', '.join(self.params_fields) or 'none'}"
                 )
         params = self.params_type(**values)
-        if self.check_params is not None:
-            self.check_params(params)
+        self.check_params(params)
         return params
 
     def build(self, population_size: int = 30, num_steps: int = 500, **options: Any):

@@ -25,8 +25,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from jiwoa.algorithms._spec import AlgorithmSpec
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops import bees
+
+__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC", "make"]
 
 
 class Config(NamedTuple):
@@ -66,21 +68,15 @@ def step(config: Config, key, state: State, problem, params):
     return bees.bee_step(config, key, state, problem, params.limit_factor, c=None)
 
 
-def check_params(params) -> None:
-    """ValueError unless ``limit_factor`` is finite and >= 0 (traced values are skipped)."""
-    if not isinstance(params, Params):
-        raise TypeError(f"params must be abc.Params; got {type(params).__name__}")
-    bees.check_limit_factor(params.limit_factor)
-
-
 SPEC = AlgorithmSpec(
     name="abc",
+    label="ABC",
     config_type=Config,
     params_type=Params,
     init=init,
     step=step,
     choices={},
-    check_params=check_params,
+    ranges={"limit_factor": Range(0.0, note="limit = limit_factor * SN * D")},
     description="artificial bee colony (Karaboga 2005)",
 )
 make = SPEC.make

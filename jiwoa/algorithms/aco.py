@@ -46,13 +46,12 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from jiwoa.algorithms._spec import AlgorithmSpec
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops import population as pop_ops
 from jiwoa.ops.random import materialize, threefry_words, uniform_from_bits
 
-__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "check_params", "SPEC",
+__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC",
            "make", "rank_weights", "guide_probabilities", "select_guides", "sample_solutions",
            "update_archive", "stable_ranks"]
 
@@ -92,7 +91,7 @@ class State(NamedTuple):
     best_position: jax.Array  # [D]
     best_fitness: jax.Array  # []
     num_evals: jax.Array  # [] int32
-    step: jax.Array  # [] int32, next step index t
+    iteration: jax.Array  # [] int32, next step index t
 
 
 class StepInfo(NamedTuple):
@@ -255,7 +254,7 @@ def init(config: Config, key, problem, params) -> State:
     return State(positions=positions, fitness=fitness, best_position=positions[i],
                  best_fitness=fitness[i],
                  num_evals=jnp.asarray(config.population_size, jnp.int32),
-                 step=jnp.asarray(0, jnp.int32))
+                 iteration=jnp.asarray(0, jnp.int32))
 
 
 def step(config: Config, key, state: State, problem, params):
@@ -279,32 +278,19 @@ def step(config: Config, key, state: State, problem, params):
                     mean_sigma=jnp.mean(sigma / (upper - lower)[None, :]))
     new_state = State(positions=archive, fitness=fitness, best_position=best_position,
                       best_fitness=best_fitness, num_evals=state.num_evals + jnp.int32(k),
-                      step=state.step + 1)
+                      iteration=state.iteration + 1)
     return new_state, info
-
-
-def check_params(params) -> None:
-    """ValueError unless ``q`` and ``xi`` are finite and > 0 (traced values are skipped)."""
-    if not isinstance(params, Params):
-        raise TypeError(f"params must be aco.Params; got {type(params).__name__}")
-    for name in ("q", "xi"):
-        value = getattr(params, name)
-        if isinstance(value, jax.core.Tracer):
-            continue
-        arr = np.asarray(value, dtype=np.float64)
-        if not np.all(np.isfinite(arr) & (arr > 0)):
-            raise ValueError(f"{name} must be a finite number > 0 (accepted: (0, inf)); "
-                             f"got {value!r}")
 
 
 SPEC = AlgorithmSpec(
     name="aco",
+    label="ACO",
     config_type=Config,
     params_type=Params,
     init=init,
     step=step,
     choices={},
-    check_params=check_params,
+    ranges={"q": Range(0.0, low_open=True), "xi": Range(0.0, low_open=True)},
     description="ACO_R, ant colony optimisation for continuous domains (Socha & Dorigo 2008)",
 )
 make = SPEC.make

@@ -18,15 +18,13 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
-import numpy as np
 
-from jiwoa.algorithms._spec import AlgorithmSpec
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops.genetic import (GeneticConfig, GeneticInfo, GeneticState, genetic_init,
                                genetic_step)
 
-__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "check_params", "SPEC",
+__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC",
            "make"]
 
 Config = GeneticConfig
@@ -65,40 +63,16 @@ def step(config: Config, key, state: State, problem, params: Params):
                         mutation_probability=lambda parent_fitness: pm)
 
 
-_RANGES = {
-    "pc": (0.0, 1.0),
-    "eta_c": (0.0, np.inf),
-    "eta_m": (0.0, np.inf),
-    "mutations_per_individual": (0.0, np.inf),
-}
-
-
-def check_params(params) -> None:
-    """ValueError unless every param is finite and in its range (skipped for traced values)."""
-    if not isinstance(params, Params):
-        raise TypeError(f"params must be ga.Params; got {type(params).__name__}")
-    _check_ranges(params, _RANGES)
-
-
-def _check_ranges(params, ranges) -> None:
-    for name, (low, high) in ranges.items():
-        value = getattr(params, name)
-        if isinstance(value, jax.core.Tracer):
-            continue
-        arr = np.asarray(value, dtype=np.float64)
-        if not np.all(np.isfinite(arr) & (arr >= low) & (arr <= high)):
-            upper = "inf)" if high == np.inf else f"{high}]"
-            raise ValueError(f"{name} must be a finite number in [{low}, {upper}; got {value!r}")
-
-
 SPEC = AlgorithmSpec(
     name="ga",
+    label="GA",
     config_type=Config,
     params_type=Params,
     init=init,
     step=step,
     choices={},
-    check_params=check_params,
+    ranges={"pc": Range(0.0, 1.0), "eta_c": Range(0.0), "eta_m": Range(0.0),
+            "mutations_per_individual": Range(0.0)},
     description="real-coded GA: tournament, SBX, polynomial mutation, elitism",
 )
 make = SPEC.make

@@ -15,11 +15,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
-import numpy as np
 
-from jiwoa.algorithms._spec import AlgorithmSpec
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops import bees
+
+__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC", "make"]
 
 
 class Config(NamedTuple):
@@ -62,25 +62,16 @@ def step(config: Config, key, state: State, problem, params):
     return bees.bee_step(config, key, state, problem, params.limit_factor, c=params.c)
 
 
-def check_params(params) -> None:
-    """ValueError unless ``limit_factor`` and ``c`` are finite and >= 0 (traced values skipped)."""
-    if not isinstance(params, Params):
-        raise TypeError(f"params must be iabc.Params; got {type(params).__name__}")
-    bees.check_limit_factor(params.limit_factor)
-    if not isinstance(params.c, jax.core.Tracer):
-        arr = np.asarray(params.c, dtype=np.float64)
-        if not np.all(np.isfinite(arr)) or not np.all(arr >= 0):
-            raise ValueError(f"c must be a finite number >= 0 (psi ~ U(0, c)); got {params.c!r}")
-
-
 SPEC = AlgorithmSpec(
     name="iabc",
+    label="IABC",
     config_type=Config,
     params_type=Params,
     init=init,
     step=step,
     choices={},
-    check_params=check_params,
+    ranges={"limit_factor": Range(0.0, note="limit = limit_factor * SN * D"),
+            "c": Range(0.0, note="psi ~ U(0, c)")},
     description="gbest-guided artificial bee colony (Zhu & Kwong 2010)",
 )
 make = SPEC.make

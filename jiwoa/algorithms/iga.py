@@ -43,14 +43,12 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
-import numpy as np
 
-from jiwoa.algorithms._spec import AlgorithmSpec
-from jiwoa.algorithms.ga import _check_ranges
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops.genetic import (GeneticConfig, GeneticInfo, GeneticState, finite_mean,
                                genetic_init, genetic_step)
 
-__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "check_params",
+__all__ = ["Config", "Params", "State", "StepInfo", "init", "step",
            "adaptive_probability", "population_statistics", "SPEC", "make"]
 
 Config = GeneticConfig
@@ -119,32 +117,16 @@ def step(config: Config, key, state: State, problem, params: Params):
                         mutation_probability)
 
 
-_RANGES = {
-    "k1": (0.0, 1.0),
-    "k2": (0.0, 1.0),
-    "k3": (0.0, 1.0),
-    "k4": (0.0, 1.0),
-    "eta_c": (0.0, np.inf),
-    "eta_m": (0.0, np.inf),
-    "pm_min": (0.0, 1.0),
-}
-
-
-def check_params(params) -> None:
-    """ValueError unless every param is finite and in its range (skipped for traced values)."""
-    if not isinstance(params, Params):
-        raise TypeError(f"params must be iga.Params; got {type(params).__name__}")
-    _check_ranges(params, _RANGES)
-
-
 SPEC = AlgorithmSpec(
     name="iga",
+    label="IGA",
     config_type=Config,
     params_type=Params,
     init=init,
     step=step,
     choices={},
-    check_params=check_params,
+    ranges={**{k: Range(0.0, 1.0) for k in ("k1", "k2", "k3", "k4")},
+            "eta_c": Range(0.0), "eta_m": Range(0.0), "pm_min": Range(0.0, 1.0)},
     description="GA with Srinivas & Patnaik (1994) adaptive crossover / mutation probabilities",
 )
 make = SPEC.make

@@ -14,21 +14,28 @@ With ``init="uniform", coefficient="random", convergence="linear", weight="fixed
 draw for draw.
 """
 
-from jiwoa.algorithms._spec import AlgorithmSpec
-from jiwoa.ops.whale import (CONFIG_CHOICES, WhaleConfig, WhaleParams, check_whale_params,
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
+from jiwoa.ops.whale import (CONFIG_CHOICES, WhaleConfig, WhaleInfo, WhaleParams, WhaleState,
                              whale_init, whale_step)
+
+__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC", "make"]
 
 Config = WhaleConfig
 Params = WhaleParams
+State = WhaleState
+StepInfo = WhaleInfo
+init = whale_init
+step = whale_step
 
 SPEC = AlgorithmSpec(
     name="iwoa",
+    label="IWOA",
     config_type=WhaleConfig,
     params_type=WhaleParams,
-    init=whale_init,
-    step=whale_step,
+    init=init,
+    step=step,
     choices=CONFIG_CHOICES,
-    check_params=check_whale_params,
+    ranges={"b": Range(), "p_alpha": Range(0.0, 1.0)},
     description="improved whale optimisation algorithm (section 3)",
 )
 make = SPEC.make

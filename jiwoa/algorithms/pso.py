@@ -31,13 +31,12 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from jiwoa.algorithms._spec import AlgorithmSpec
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops import population as pop_ops
 from jiwoa.ops.random import threefry_words, uniform_from_bits
 
-__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "check_params",
+__all__ = ["Config", "Params", "State", "StepInfo", "init", "step",
            "inertia_weight", "velocity_update", "position_update", "draw", "SPEC", "make"]
 
 
@@ -80,7 +79,7 @@ class State(NamedTuple):
     best_position: jax.Array  # [D], the swarm's best so far (g)
     best_fitness: jax.Array  # []
     num_evals: jax.Array  # [] int32
-    step: jax.Array  # [] int32, the next step index t
+    iteration: jax.Array  # [] int32, the next step index t
 
 
 class StepInfo(NamedTuple):
@@ -140,7 +139,7 @@ def init(config: Config, key, problem, params: Params) -> State:
                  personal_best_positions=positions, personal_best_fitness=fitness,
                  best_position=positions[i], best_fitness=fitness[i],
                  num_evals=jnp.asarray(config.population_size, jnp.int32),
-                 step=jnp.asarray(0, jnp.int32))
+                 iteration=jnp.asarray(0, jnp.int32))
 
 
 def step(config: Config, key, state: State, problem, params: Params):
@@ -148,7 +147,7 @@ def step(config: Config, key, state: State, problem, params: Params):
     lower, upper = problem.lower, problem.upper
     dtype = state.positions.dtype
     r1, r2 = draw(key, config.population_size, problem.num_dims, dtype)
-    w = inertia_weight(state.step, config.num_steps, params.w_start, params.w_end)
+    w = inertia_weight(state.iteration, config.num_steps, params.w_start, params.w_end)
     vmax = params.vmax_fraction * (upper - lower)
     v = velocity_update(state.positions, state.velocities, state.personal_best_positions,
                         state.best_position, r1, r2, w, params.c1, params.c2, vmax)
@@ -168,44 +167,22 @@ def step(config: Config, key, state: State, problem, params: Params):
                       personal_best_fitness=personal_best_fitness, best_position=best_position,
                       best_fitness=best_fitness,
                       num_evals=state.num_evals + jnp.int32(config.population_size),
-                      step=state.step + 1)
+                      iteration=state.iteration + 1)
     return new_state, StepInfo(best_fitness=best_fitness, mean_fitness=mean_fitness,
                                inertia=jnp.asarray(w, dtype))
 
 
-_RANGES = {
-    "w_start": (0.0, np.inf, True),
-    "w_end": (0.0, np.inf, True),
-    "c1": (0.0, np.inf, True),
-    "c2": (0.0, np.inf, True),
-    "vmax_fraction": (0.0, np.inf, False),  # > 0: a zero clamp would freeze the swarm
-}
-
-
-def check_params(params) -> None:
-    """ValueError unless every param is finite and in its range (skipped for traced values)."""
-    if not isinstance(params, Params):
-        raise TypeError(f"params must be pso.Params; got {type(params).__name__}")
-    for name, (low, high, closed) in _RANGES.items():
-        value = getattr(params, name)
-        if isinstance(value, jax.core.Tracer):
-            continue
-        arr = np.asarray(value, dtype=np.float64)
-        above = arr >= low if closed else arr > low
-        if not np.all(np.isfinite(arr) & above & (arr <= high)):
-            bracket = "[" if closed else "("
-            raise ValueError(
-                f"{name} must be a finite number in {bracket}{low}, inf); got {value!r}")
-
-
 SPEC = AlgorithmSpec(
     name="pso",
+    label="PSO",
     config_type=Config,
     params_type=Params,
     init=init,
     step=step,
     choices={},
-    check_params=check_params,
+    ranges={"w_start": Range(0.0), "w_end": Range(0.0), "c1": Range(0.0), "c2": Range(0.0),
+            # > 0: a zero clamp would freeze the swarm
+            "vmax_fraction": Range(0.0, low_open=True)},
     description="global-best PSO, inertia 0.9 -> 0.4 (Shi & Eberhart 1998)",
 )
 make = SPEC.make

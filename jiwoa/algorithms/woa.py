@@ -7,22 +7,29 @@ found so far is kept (as in Mirjalili's reference code). The move itself is ``ji
 shared with IWOA: WOA is the whale family with all four of IWOA's changes switched off.
 """
 
-from jiwoa.algorithms._spec import AlgorithmSpec
-from jiwoa.ops.whale import (CONFIG_CHOICES, WhaleConfig, WhaleParams, check_whale_params,
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
+from jiwoa.ops.whale import (CONFIG_CHOICES, WhaleConfig, WhaleInfo, WhaleParams, WhaleState,
                              whale_init, whale_step)
+
+__all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC", "make"]
 
 Config = WhaleConfig
 Params = WhaleParams
+State = WhaleState
+StepInfo = WhaleInfo
+init = whale_init
+step = whale_step
 
 SPEC = AlgorithmSpec(
     name="woa",
+    label="WOA",
     config_type=WhaleConfig,
     params_type=WhaleParams,
-    init=whale_init,
-    step=whale_step,
+    init=init,
+    step=step,
     choices={"diagnostics": CONFIG_CHOICES["diagnostics"]},
     fixed={"init": "uniform", "coefficient": "random", "convergence": "linear", "weight": "fixed"},
-    check_params=check_whale_params,
+    ranges={"b": Range(), "p_alpha": Range(0.0, 1.0)},
     description="whale optimisation algorithm (section 2)",
 )
 make = SPEC.make

@@ -161,7 +161,7 @@ def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
         raise ConfigError(f"{where}: key 'algorithms' must be a list of names from "
                           f"{', '.join(algorithms.names())}")
     for a in names:
-        if a.lower() not in algorithms.names():
+        if not algorithms.is_known(a):
             raise ConfigError(f"{where}: key 'algorithms': unknown algorithm {a!r}; accepted: "
                               f"{', '.join(algorithms.names())}")
         arms.append(Arm(a.lower(), a.lower(), {}))
@@ -177,7 +177,7 @@ def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
                 raise ConfigError(f"{at}: unknown key {key!r}; accepted: label, algorithm, "
                                   "options")
         algo = table.get("algorithm")
-        if not isinstance(algo, str) or algo.lower() not in algorithms.names():
+        if not isinstance(algo, str) or not algorithms.is_known(algo):
             raise ConfigError(f"{at}: key 'algorithm' must be one of "
                               f"{', '.join(algorithms.names())}; got {algo!r}")
         label = table.get("label", algo)

@@ -226,7 +226,7 @@ def parse_plan(raw: dict, where: str = "<plan>") -> PlanStudy:
                               f"{values['astar_margin']}")
     if "astar_cell" in values and values["astar_cell"] <= 0:
         raise PlanConfigError(f"{where}: key 'astar_cell' must be > 0; got {values['astar_cell']}")
-    known = set(algorithms.names())
+    known = set(algorithms.names()) | {"astar"}   # "astar": grid A* on the scene
     if "algorithms" in raw:
         algs = raw["algorithms"]
         if (not isinstance(algs, list) or not algs

@@ -70,7 +70,6 @@ __all__ = [
     "scout_index",
     "bee_init",
     "bee_step",
-    "check_limit_factor",
 ]
 
 # Onlooker conflicts are resolved with a dense [M, SN] comparison up to this many entries
@@ -87,7 +86,7 @@ class BeeState(NamedTuple):
     best_position: jax.Array  # [D], best point found so far
     best_fitness: jax.Array  # [], its fitness
     num_evals: jax.Array  # [] int32, fitness evaluations so far
-    step: jax.Array  # [] int32, the next step index t
+    iteration: jax.Array  # [] int32, the next step index t
 
 
 class BeeInfo(NamedTuple):
@@ -303,7 +302,7 @@ def bee_init(config, key, problem) -> BeeState:
         best_position=positions[i],
         best_fitness=fitness[i],
         num_evals=jnp.asarray(n, jnp.int32),
-        step=jnp.asarray(0, jnp.int32),
+        iteration=jnp.asarray(0, jnp.int32),
     )
 
 
@@ -376,17 +375,6 @@ def bee_step(config, key, state: BeeState, problem, limit_factor, c=None):
         best_position=best_position,
         best_fitness=best_fitness,
         num_evals=state.num_evals + jnp.int32(n),
-        step=state.step + 1,
+        iteration=state.iteration + 1,
     )
     return new_state, info
-
-
-def check_limit_factor(value) -> None:
-    """ValueError unless ``limit_factor`` is finite and >= 0 (skipped for traced values)."""
-    if isinstance(value, jax.core.Tracer):
-        return
-    arr = np.asarray(value, dtype=np.float64)
-    if not np.all(np.isfinite(arr)) or not np.all(arr >= 0):
-        raise ValueError(
-            f"limit_factor must be a finite number >= 0 (limit = limit_factor * SN * D); "
-            f"got {value!r}")

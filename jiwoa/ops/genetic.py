@@ -72,7 +72,7 @@ class GeneticState(NamedTuple):
     best_position: jax.Array  # [D], best point found so far
     best_fitness: jax.Array  # [], its fitness
     num_evals: jax.Array  # [] int32, fitness evaluations so far
-    step: jax.Array  # [] int32, the next generation index t
+    iteration: jax.Array  # [] int32, the next generation index t
 
 
 class GeneticInfo(NamedTuple):
@@ -330,7 +330,7 @@ def genetic_step(config: GeneticConfig, key, state: GeneticState, problem, param
     new_state = GeneticState(positions=positions, fitness=fitness, best_position=best_position,
                              best_fitness=best_fitness,
                              num_evals=state.num_evals + jnp.int32(config.population_size),
-                             step=state.step + 1)
+                             iteration=state.iteration + 1)
     return new_state, info
 
 
@@ -344,7 +344,7 @@ def genetic_init(config: GeneticConfig, key, problem, params) -> GeneticState:
     return GeneticState(positions=positions, fitness=fitness, best_position=positions[i],
                         best_fitness=fitness[i],
                         num_evals=jnp.asarray(config.population_size, jnp.int32),
-                        step=jnp.asarray(0, jnp.int32))
+                        iteration=jnp.asarray(0, jnp.int32))
 
 
 def check_genetic_config(config: GeneticConfig) -> None:

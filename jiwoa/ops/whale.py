@@ -13,7 +13,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jiwoa import chaos, schedules
 from jiwoa.ops import population as pop_ops
@@ -31,7 +30,6 @@ __all__ = [
     "draw_whales",
     "whale_init",
     "whale_step",
-    "check_whale_params",
 ]
 
 # Populations up to this size take the X_rand index from 17 spare bits of the two words a WOA
@@ -99,7 +97,7 @@ class WhaleState(NamedTuple):
     best_position: jax.Array  # [D], best point found so far
     best_fitness: jax.Array  # [], its fitness
     num_evals: jax.Array  # [] int32, fitness evaluations so far
-    step: jax.Array  # [] int32, the next step index t
+    iteration: jax.Array  # [] int32, the next step index t
 
 
 class WhaleInfo(NamedTuple):
@@ -221,14 +219,14 @@ def whale_init(config: WhaleConfig, key, problem, params) -> WhaleState:
         best_position=positions[i],
         best_fitness=fitness[i],
         num_evals=jnp.asarray(config.population_size, jnp.int32),
-        step=jnp.asarray(0, jnp.int32),
+        iteration=jnp.asarray(0, jnp.int32),
     )
 
 
 def whale_step(config: WhaleConfig, key, state: WhaleState, problem, params):
     """One synchronous step of every whale; returns ``(state, WhaleInfo)``."""
     N, T = config.population_size, config.num_steps
-    t = state.step
+    t = state.iteration
     dtype = state.positions.dtype
     lower, upper = problem.lower, problem.upper
     cosine = config.convergence == "cosine"
@@ -273,21 +271,6 @@ def whale_step(config: WhaleConfig, key, state: WhaleState, problem, params):
         best_position=best_position,
         best_fitness=best_fitness,
         num_evals=state.num_evals + jnp.int32(N),
-        step=t + 1,
+        iteration=t + 1,
     )
     return new_state, info
-
-
-def check_whale_params(params) -> None:
-    """ValueError unless ``b`` is finite and ``p_alpha`` in [0, 1] (skipped for traced values)."""
-    if not isinstance(params, WhaleParams):
-        raise TypeError(f"params must be WhaleParams; got {type(params).__name__}")
-    for name in ("b", "p_alpha"):
-        value = getattr(params, name)
-        if isinstance(value, jax.core.Tracer):
-            continue
-        arr = np.asarray(value, dtype=np.float64)
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite; got {value!r}")
-        if name == "p_alpha" and not np.all((arr >= 0) & (arr <= 1)):
-            raise ValueError(f"p_alpha must be in [0, 1]; got {value!r}")

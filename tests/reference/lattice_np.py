@@ -1,6 +1,6 @@
 """Plain-Python/NumPy transcription of jiwoa's best-first lattice search ("astar"), node by node.
 
-The search of jiwoa/algorithms/astar.py written with explicit loops over nodes and neighbours: an open
+The search of jiwoa/algorithms/lattice.py written with explicit loops over nodes and neighbours: an open
 list sorted by fitness (greedy best-first, A* with g = 0), partial expansion of the best nodes
 by exactly N neighbours a step, neighbours +- h along the axes clipped to the box, the lattice
 step halved when no neighbour improves the best. Does not import jiwoa. The open list is a dict

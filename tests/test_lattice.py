@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 import jiwoa
 from jiwoa import algorithms
-from jiwoa.algorithms import astar as mod
-from tests.reference import astar_np, functions_np
+from jiwoa.algorithms import lattice as mod
+from tests.reference import functions_np, lattice_np as astar_np
 
 if mod.SPEC.name not in algorithms.names():
     algorithms.register(mod.SPEC)

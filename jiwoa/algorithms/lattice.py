@@ -1,4 +1,7 @@
-"""A*: best-first search on a lattice over the box (paper section 4.2; jiwoa's reading).
+"""The lattice search: jiwoa's reading of the paper's "A*" on benchmark functions (section 4.2).
+
+Registry name ``"lattice"`` (the old name ``"astar"`` is an alias), label ``A*`` in reports.
+It is unrelated to the grid A* that plans paths on scenes (:mod:`jiwoa.uav.grid`).
 
 A benchmark function has no start, no goal and no path cost, so "A* on F1-F9" (the paper's
 Table 4.2 compares with one) has no standard meaning. This is the honest reading jiwoa
@@ -44,12 +47,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from jiwoa.algorithms._spec import AlgorithmSpec
+from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops import population as pop_ops
 
-__all__ = ["Config", "Params", "OpenList", "State", "StepInfo", "init", "step", "check_params",
+__all__ = ["Config", "Params", "OpenList", "State", "StepInfo", "init", "step",
            "SPEC", "make", "neighbour_moves", "expansion_slots", "generate_neighbours",
            "merge_open_list", "reopen"]
 
@@ -107,7 +109,7 @@ class State(NamedTuple):
     best_position: jax.Array  # [D]
     best_fitness: jax.Array  # []
     num_evals: jax.Array  # [] int32
-    step: jax.Array  # [] int32
+    iteration: jax.Array  # [] int32
     level: jax.Array  # [] int32, lattice step h = h0 * 2**-level
     open: OpenList
 
@@ -260,7 +262,7 @@ def init(config: Config, key, problem, params) -> State:
     i = jnp.argmin(fitness)
     return State(positions=positions, fitness=fitness, best_position=positions[i],
                  best_fitness=fitness[i], num_evals=jnp.asarray(N, jnp.int32),
-                 step=jnp.asarray(0, jnp.int32), level=jnp.asarray(0, jnp.int32),
+                 iteration=jnp.asarray(0, jnp.int32), level=jnp.asarray(0, jnp.int32),
                  open=merge_open_list(empty, roots))
 
 
@@ -310,30 +312,20 @@ def step(config: Config, key, state: State, problem, params):
                     open_nodes=jnp.sum(merged.remaining > 0, dtype=jnp.int32))
     new_state = State(positions=points, fitness=fitness, best_position=best_position,
                       best_fitness=best_fitness, num_evals=state.num_evals + jnp.int32(N),
-                      step=state.step + 1, level=level, open=merged)
+                      iteration=state.iteration + 1, level=level, open=merged)
     return new_state, info
 
 
-def check_params(params) -> None:
-    """ValueError unless ``lattice_fraction`` is in (0, 1] (traced values are skipped)."""
-    if not isinstance(params, Params):
-        raise TypeError(f"params must be astar.Params; got {type(params).__name__}")
-    value = params.lattice_fraction
-    if isinstance(value, jax.core.Tracer):
-        return
-    arr = np.asarray(value, dtype=np.float64)
-    if not np.all(np.isfinite(arr) & (arr > 0) & (arr <= 1)):
-        raise ValueError(f"lattice_fraction must be in (0, 1]; got {value!r}")
-
-
 SPEC = AlgorithmSpec(
-    name="astar",
+    name="lattice",
+    label="A*",
+    aliases=("astar",),
     config_type=Config,
     params_type=Params,
     init=init,
     step=step,
     choices={},
-    check_params=check_params,
+    ranges={"lattice_fraction": Range(0.0, 1.0, low_open=True)},
     description="A*-style best-first lattice search with g = 0 (jiwoa's reading of the paper's A*)",
 )
 make = SPEC.make
