@@ -28,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import jiwoa  # noqa: E402
-from jiwoa import compilation, core, problems, sharding  # noqa: E402
+from jiwoa import compilation, core, problems  # noqa: E402
+from jiwoa.keys import sharded_trial_keys  # noqa: E402
 from jiwoa.experiments import study  # noqa: E402
 
 
@@ -57,7 +58,7 @@ def main():
     jax.jit(lambda x: x + 1)(1.0)   # LLVM start-up
     rows = []
     keys = core.trial_keys(0, args.trials)
-    for name in ("iwoa", "woa", "pso", "ga", "abc", "aco", "iabc", "iga", "astar"):
+    for name in ("iwoa", "woa", "pso", "ga", "abc", "aco", "iabc", "iga", "lattice"):
         opt, params = jiwoa.algorithms.get(name).build(30, 500)
         problem, params = core.prepare(opt, problems.get("F1"), params, "float32")
         rows.append(measure(f"{name} on F1", core.run_batch_program,
@@ -89,7 +90,7 @@ def main():
     opt, params = jiwoa.algorithms.get("iwoa").build(50, 200, diagnostics=False)
     problem, params = core.prepare(opt, path_problem(scene, plan.path_config, plan.cost_params),
                                    params, "float32")
-    pkeys = sharding.trial_keys(0, args.trials)
+    pkeys = sharded_trial_keys(0, args.trials)
     rows.append(measure("plan_2d: iwoa planner + scoring", planning.plan_program,
                         (opt, pkeys, problem, params, plan.path_config)))
 

@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jiwoa import compilation, report
 from jiwoa import dynamics as dyn
-from jiwoa import report
 
 
 def references(num_rollouts: int, num_steps: int, dt: float, dtype):
@@ -43,11 +43,10 @@ def references(num_rollouts: int, num_steps: int, dt: float, dtype):
 
 
 def compiled(fn, args):
-    start = time.perf_counter()
-    c = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - start
+    """Lower, compile (XLA's default level, "full") and time ``fn`` for ``args``."""
+    c, info = compilation.Program(fn).compile(compilation.FULL_LEVEL, *args)
     out = jax.block_until_ready(c(*args))  # warm-up
-    return c, compile_s, out
+    return c, info.seconds, out
 
 
 def interleaved(calls, repeats):

@@ -18,8 +18,8 @@ from jiwoa import algorithms, chaos, compilation, problems, schedules
 from jiwoa.api import MinimizeResult, minimize
 from jiwoa.compilation import enable_compilation_cache
 from jiwoa.core import Optimizer, Problem, Trace, run, run_trials, trial_keys
+from jiwoa.version import __version__
 
-__version__ = "0.1.0"
 
 __all__ = ["MinimizeResult", "Optimizer", "Problem", "Trace", "minimize", "run", "run_trials",
            "trial_keys", "algorithms", "chaos", "compilation", "problems", "schedules",

@@ -73,6 +73,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import jax
+from jax.experimental.compilation_cache import compilation_cache as cc
 
 __all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PER_UNIT",
            "check_mode", "choose_level", "estimate_seconds", "Program", "CompileInfo",
@@ -323,7 +324,6 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, *,
         raise ValueError(f"compilation cache folder {str(path)!r} cannot be created: "
                          f"{err}") from None
     _listen()
-    from jax.experimental.compilation_cache import compilation_cache as cc
     current = jax.config.jax_compilation_cache_dir
     if current and Path(current) != path:
         cc.reset_cache()  # JAX opens its cache once per process: reopen at the new folder

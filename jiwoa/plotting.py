@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -10,7 +12,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+
+from jiwoa.uav.scene import ground_height  # noqa: E402
 
 __all__ = ["convergence_figure", "sweep_figure", "box_figure", "paths_figure", "paths3d_figure",
            "cost_curves_figure", "flight_figure"]
@@ -109,9 +114,6 @@ def box_figure(path: str | Path, panels: Mapping[str, Mapping[str, Sequence[floa
 
 def _save_atomic(fig, path: str | Path) -> Path:
     """Save to a temporary file beside ``path``, then rename: never a half-written figure."""
-    import os
-    import tempfile
-
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
     os.close(fd)
@@ -126,8 +128,6 @@ def _save_atomic(fig, path: str | Path) -> Path:
 
 
 def _draw_scene_top(ax, scene):
-    from jiwoa.uav.scene import ground_height
-
     nd = scene.ndim
     lo = np.asarray(scene.lower, dtype=np.float64)
     hi = np.asarray(scene.upper, dtype=np.float64)
@@ -136,7 +136,6 @@ def _draw_scene_top(ax, scene):
         xs = np.linspace(lo[0], hi[0], 120)
         ys = np.linspace(lo[1], hi[1], 120)
         X, Y = np.meshgrid(xs, ys)
-        import jax.numpy as jnp
         Z = np.asarray(ground_height(scene.terrain, jnp.asarray(X, scene.lower.dtype),
                                      jnp.asarray(Y, scene.lower.dtype)))
         cs = ax.contourf(X, Y, Z, levels=14, cmap="terrain", alpha=0.6)
@@ -182,14 +181,11 @@ def paths_figure(path: str | Path, scene, paths: Mapping[str, np.ndarray | None]
 def paths3d_figure(path: str | Path, scene, paths: Mapping[str, np.ndarray | None],
                    title: str = "") -> Path:
     """3-D view: spheres, cylinders, terrain surface and each algorithm's best feasible path."""
-    from jiwoa.uav.scene import ground_height
-
     fig = plt.figure(figsize=(8.5, 6.5))
     ax = fig.add_subplot(projection="3d")
     lo = np.asarray(scene.lower, dtype=np.float64)
     hi = np.asarray(scene.upper, dtype=np.float64)
     if scene.has_terrain:
-        import jax.numpy as jnp
         xs = np.linspace(lo[0], hi[0], 60)
         ys = np.linspace(lo[1], hi[1], 60)
         X, Y = np.meshgrid(xs, ys)

@@ -8,10 +8,15 @@ import os
 import platform
 import sys
 import tempfile
+from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+import jax
 import numpy as np
+import scipy
+
+from jiwoa.version import __version__
 
 __all__ = ["atomic_write_text", "atomic_write_json", "markdown_table", "fmt", "environment",
            "load_paper_tables"]
@@ -83,14 +88,9 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
 
 def environment() -> dict:
     """Library versions, device, dtype, Python and platform, for every output file."""
-    import jax
-    import scipy
-
-    import jiwoa
-
     device = jax.devices()[0]
     return {
-        "jiwoa": jiwoa.__version__,
+        "jiwoa": __version__,
         "jax": jax.__version__,
         "jaxlib": _version("jaxlib"),
         "numpy": np.__version__,
@@ -104,8 +104,6 @@ def environment() -> dict:
 
 
 def _version(package: str) -> str | None:
-    from importlib import metadata
-
     try:
         return metadata.version(package)
     except metadata.PackageNotFoundError:
