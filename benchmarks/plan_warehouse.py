@@ -21,7 +21,7 @@ from pathlib import Path
 import jax
 
 from jiwoa import core
-from jiwoa.experiments.plan import _random_tasks, load_plan
+from jiwoa.experiments.plan import random_tasks, load_plan
 from jiwoa.uav import planning
 from jiwoa.uav.path import PathConfig, path_problem
 from jiwoa.uav.scene import parse_scene
@@ -77,7 +77,7 @@ def main() -> None:
           f", occupancy + search + scoring), compile {a.compile_s:.1f} s, found "
           f"{bool(a.found[0])}, feasible spline {bool(a.terms.feasible[0])}")
     if args.tasks:
-        starts, goals = _random_tasks(scene, args.tasks, 1)
+        starts, goals = random_tasks(scene, args.tasks, 1)
         res = planning.plan_tasks("iwoa", scene, starts, goals,
                                   config=PathConfig(8, 128, study.frame, study.spline),
                                   cost=study.cost_params, num_trials=10)

@@ -2,7 +2,8 @@
 ``jiwoa plan --config FILE --out DIR``, ``jiwoa cache [--clear]``.
 
 Each command writes only into ``--out DIR`` (created if needed). float64 is switched on before
-any array exists when the run asks for it. Compiled programs are kept in the persistent
+any array exists when the run asks for it (everything is imported at the top: no jiwoa module
+creates an array on import). Compiled programs are kept in the persistent
 compilation cache (:mod:`jiwoa.compilation`; ``--no-cache`` or ``JIWOA_CACHE_DIR=off`` turns it
 off), and ``--compile auto|fast|full`` picks the XLA optimisation level.
 """
@@ -10,16 +11,27 @@ off), and ``--compile auto|fast|full`` picks the XLA optimisation level.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
+
+import jax
+from tqdm import tqdm
+
+from jiwoa import compilation, problems
+from jiwoa.experiments.bench import run_experiment
+from jiwoa.experiments.config import ConfigError, parse_config
+from jiwoa.experiments.plan import PlanConfigError, load_plan, run_plan
+from jiwoa.experiments.plan import count_steps as plan_steps
+from jiwoa.experiments.reproduce import Settings, reproduce
+from jiwoa.experiments.reproduce import count_steps as reproduce_steps
+from jiwoa.experiments.toml_values import read_toml
 
 __all__ = ["main"]
 
 
 def _functions(text: str) -> tuple[str, ...]:
-    from jiwoa import problems
-
     names = tuple(t.strip() for t in text.split(",") if t.strip())
     for n in names:
         if n not in problems.names():
@@ -104,7 +116,6 @@ class _Progress:
     the step is doing: compiling, loaded from the cache, running."""
 
     def __init__(self, desc: str, total: int):
-        from tqdm import tqdm
         self.bar = tqdm(total=total, desc=desc, unit="step", file=sys.stderr,
                         dynamic_ncols=True)
         self.label = ""
@@ -119,7 +130,6 @@ class _Progress:
         self.bar.set_postfix_str(label)
 
     def compile_hook(self, what: str, info) -> None:
-        from jiwoa import compilation
         if info is None:
             text = f"{self.label}: compiling {what}"
         elif info.source == "cache":
@@ -139,7 +149,6 @@ def _cache_setup(args) -> None:
     """Turn on the persistent compilation cache unless --no-cache (or JIWOA_CACHE_DIR=off)."""
     if getattr(args, "no_cache", False):
         return
-    from jiwoa import compilation
     try:
         compilation.enable_compilation_cache()
     except ValueError as err:  # an unusable folder: run without the cache, say so
@@ -157,24 +166,14 @@ def _count_overrides(args) -> dict:
 
 
 def _bench(args) -> int:
-    import dataclasses
-    import tomllib
-    from pathlib import Path
-
-    import jax
-
     try:
-        raw = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as err:
+        raw = read_toml(args.config, ConfigError)
+        if raw.get("dtype", "float64") == "float64":
+            jax.config.update("jax_enable_x64", True)  # before any array is created
+        config = parse_config(raw, args.config)
+    except OSError as err:
         print(f"jiwoa bench: error: {args.config}: {err}", file=sys.stderr)
         return 2
-    if raw.get("dtype", "float64") == "float64":
-        jax.config.update("jax_enable_x64", True)  # before any array is created
-    from jiwoa.experiments.bench import run_experiment
-    from jiwoa.experiments.config import ConfigError, parse_config
-
-    try:
-        config = parse_config(raw, args.config)
     except ConfigError as err:
         print(f"jiwoa bench: error: {err}", file=sys.stderr)
         return 2
@@ -182,8 +181,6 @@ def _bench(args) -> int:
     if args.compile:
         config = dataclasses.replace(config, compile=args.compile)
     _cache_setup(args)
-    from jiwoa import compilation
-
     bar = _Progress(config.name, len(config.arms))
     started = time.perf_counter()
     try:
@@ -197,10 +194,6 @@ def _bench(args) -> int:
 
 
 def _plan(args) -> int:
-    import dataclasses
-
-    from jiwoa.experiments.plan import PlanConfigError, load_plan, run_plan
-
     try:
         study = load_plan(args.config)
     except PlanConfigError as err:
@@ -210,13 +203,9 @@ def _plan(args) -> int:
     if args.compile:
         study = dataclasses.replace(study, compile=args.compile)
     if study.dtype == "float64":
-        import jax
         jax.config.update("jax_enable_x64", True)
     _cache_setup(args)
-    from jiwoa import compilation
-    from jiwoa.experiments.plan import count_steps
-
-    bar = _Progress(study.name, count_steps(study))
+    bar = _Progress(study.name, plan_steps(study))
     started = time.perf_counter()
     try:
         with compilation.reporter(bar.compile_hook):
@@ -228,15 +217,8 @@ def _plan(args) -> int:
 
 
 def _reproduce(args) -> int:
-    import dataclasses
-
-    import jax
-
     if not args.float32:
         jax.config.update("jax_enable_x64", True)  # before any array is created
-    from jiwoa import compilation
-    from jiwoa.experiments.reproduce import Settings, count_steps, reproduce
-
     base = Settings.quick() if args.quick else Settings()
     overrides = {"seed": args.seed, "dtype": "float32" if args.float32 else "float64",
                  "compile": args.compile or "auto"}
@@ -258,7 +240,7 @@ def _reproduce(args) -> int:
     settings = dataclasses.replace(base, **overrides)
     _cache_setup(args)
     started = time.perf_counter()
-    bar = _Progress("reproduce", count_steps(settings))
+    bar = _Progress("reproduce", reproduce_steps(settings))
     try:
         with compilation.reporter(bar.compile_hook):
             path = reproduce(args.out, settings, bar.step, force=args.force)
@@ -269,8 +251,6 @@ def _reproduce(args) -> int:
 
 
 def _cache(args) -> int:
-    from jiwoa import compilation
-
     path = compilation.default_cache_dir()
     if path is None:
         print(f"the compilation cache is off ({compilation.ENV_DIR}="

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jiwoa.experiments import cells
 from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import parse_config
 from jiwoa.experiments.plan import parse_plan, run_plan
@@ -160,3 +161,35 @@ def test_force_reruns_from_scratch(tmp_path, what):
         time.sleep(0.01)
         run_plan(study, tmp_path, force=True)
         assert cell.stat().st_mtime_ns != before
+
+
+# ------------------------------------------------------------------ result cells (one module)
+
+
+def test_result_cells_round_trip_and_refuse_foreign_or_damaged_files(tmp_path):
+    path = cells.cell_path(tmp_path, "arm 1/x")
+    assert path == tmp_path / "cells" / "arm_1_x.npz"
+    arrays = {"final": np.arange(6.0).reshape(2, 3), "problems": np.array(["F1", "F2"])}
+    cells.write_cell(path, arrays, {"fingerprint": "abc", "opt_level": 2,
+                                    "compile_source": "compiled"})
+    assert [p.name for p in path.parent.iterdir()] == ["arm_1_x.npz"]   # no temporary left
+    with np.load(path) as z:   # the on-disk keys: arrays and metadata side by side
+        assert sorted(z.files) == ["compile_source", "final", "fingerprint", "opt_level",
+                                   "problems"]
+    got = cells.read_cell(path, "abc", 2)
+    np.testing.assert_array_equal(got["final"], arrays["final"])
+    assert str(got["compile_source"]) == "compiled" and "fingerprint" not in got
+    assert cells.read_cell(path, "abc") is not None            # no level asked: not checked
+    assert cells.read_cell(path, "other", 2) is None           # another config
+    assert cells.read_cell(path, "abc", 3) is None             # another XLA level
+    assert cells.read_cell(tmp_path / "missing.npz", "abc") is None
+    for damaged in (b"", b"PK\x03\x04 truncated", path.read_bytes()[:-40]):
+        path.write_bytes(damaged)
+        assert cells.read_cell(path, "abc", 2) is None          # recomputed, never trusted
+    js = cells.cell_path(tmp_path, "_tasks", ".json")
+    cells.write_json_cell(js, {"fingerprint": "abc", "count": 3})
+    assert cells.read_json_cell(js, "abc") == {"fingerprint": "abc", "count": 3}
+    assert cells.read_json_cell(js, "other") is None
+    js.write_text("[1, 2")
+    assert cells.read_json_cell(js, "abc") is None
+    assert cells.fingerprint({"b": 1, "a": (1, 2)}) == cells.fingerprint({"a": [1, 2], "b": 1})

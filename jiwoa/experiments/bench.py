@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Callable
@@ -21,67 +19,51 @@ from typing import Callable
 import jax
 import numpy as np
 
-from jiwoa import analysis, compilation, plotting, problems, report
+from jiwoa import algorithms, analysis, compilation, plotting, problems, report
 from jiwoa.experiments import tables
+from jiwoa.experiments.cells import cell_path, read_cell, write_cell
 from jiwoa.experiments.config import ExperimentConfig
 from jiwoa.experiments.study import Cell, arm_level, run_arm
 
-__all__ = ["run_experiment", "PAPER_LABELS"]
+__all__ = ["run_experiment"]
 
 # jiwoa algorithm name -> column of the paper's Table 4.2
-PAPER_LABELS = {"pso": "PSO", "ga": "GA", "astar": "A*", "woa": "WOA", "abc": "ABC",
-                "aco": "ACO", "iwoa": "IWOA"}
-
-
-def _cell_path(out: Path, label: str) -> Path:
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in label)
-    return out / "cells" / f"{safe}.npz"
+# the column of an algorithm in the paper's tables is its spec's label (IWOA, A*, ...)
 
 
 def _save_cells(path: Path, cells: list[Cell], fingerprint: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {
-        "fingerprint": np.array(fingerprint),
+    """An arm's cells as one result cell (keys as ever: old output folders resume)."""
+    arrays = {
         "problems": np.array([c.problem for c in cells]),
         "final": np.stack([c.final for c in cells]),
         "curves": np.stack([c.curves for c in cells]),
         "convergence": np.stack([c.convergence for c in cells]),
         "compile_s": np.array([c.compile_s for c in cells]),
         "run_s": np.array([c.run_s for c in cells]),
-        "opt_level": np.array(cells[0].opt_level),
-        "compile_source": np.array(cells[0].compile_source),
     }
     if cells[0].edbi is not None:
-        payload["edbi"] = np.stack([c.edbi for c in cells])
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, **payload)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        arrays["edbi"] = np.stack([c.edbi for c in cells])
+    write_cell(path, arrays, {"fingerprint": fingerprint, "opt_level": cells[0].opt_level,
+                              "compile_source": cells[0].compile_source})
 
 
 def _load_cells(path: Path, label: str, fingerprint: str, level: int) -> list[Cell] | None:
     """The arm's cells of an earlier run, or None: missing, damaged, another config, or
     compiled at another XLA optimisation level than this run would use (never mixed)."""
-    if not path.exists():
+    z = read_cell(path, fingerprint, level)
+    if z is None:
         return None
     try:
-        with np.load(path) as z:
-            if str(z["fingerprint"]) != fingerprint or int(z["opt_level"]) != level:
-                return None
-            source = str(z["compile_source"])
-            edbi = z["edbi"] if "edbi" in z.files else None
-            return [Cell(arm=label, problem=str(name), optimum=problems.get(str(name)).optimum,
-                         final=z["final"][i], curves=z["curves"][i],
-                         convergence=z["convergence"][i],
-                         edbi=None if edbi is None else edbi[i],
-                         compile_s=float(z["compile_s"][i]), run_s=float(z["run_s"][i]),
-                         opt_level=level, compile_source=source)
-                    for i, name in enumerate(z["problems"])]
-    except (OSError, ValueError, KeyError):  # a damaged file is recomputed, never trusted
+        source = str(z["compile_source"])
+        edbi = z.get("edbi")
+        return [Cell(arm=label, problem=str(name), optimum=problems.get(str(name)).optimum,
+                     final=z["final"][i], curves=z["curves"][i],
+                     convergence=z["convergence"][i],
+                     edbi=None if edbi is None else edbi[i],
+                     compile_s=float(z["compile_s"][i]), run_s=float(z["run_s"][i]),
+                     opt_level=level, compile_source=source)
+                for i, name in enumerate(z["problems"])]
+    except (KeyError, ValueError, IndexError):  # a damaged file is recomputed, never trusted
         return None
 
 
@@ -103,7 +85,7 @@ def _run_experiment(config, out, *, force, progress):
     cells: dict[tuple[str, str], Cell] = {}
     resumed = 0
     for arm in config.arms:
-        path = _cell_path(out, arm.label)
+        path = cell_path(out, arm.label)
         level = arm_level(arm, config.functions, num_trials=config.num_trials,
                           num_steps=config.num_steps, population_size=config.population_size,
                           compile=config.compile, dtype=config.dtype)
@@ -171,7 +153,7 @@ def _write_outputs(config, out: Path, cells, elapsed: float, resumed: int) -> No
     for f in config.functions:
         for l in labels:
             s, c = stats[(l, f)], cells[(l, f)]
-            pv = (paper42 or {}).get(f, {}).get(PAPER_LABELS.get(algo_of[l], ""), {})
+            pv = (paper42 or {}).get(f, {}).get(algorithms.label(algo_of[l]), {})
             writer.writerow([f, l, *(s["summary"][k] for k in ("best", "mean", "std", "median",
                                                                  "worst")),
                              pv.get("best", ""), pv.get("mean", ""), pv.get("std", ""),
@@ -191,12 +173,12 @@ def _write_outputs(config, out: Path, cells, elapsed: float, resumed: int) -> No
              f"took {elapsed:.1f} s"
              + (f" ({resumed} algorithms loaded from an earlier run)" if resumed else "") + ".",
              "", "Environment: " + ", ".join(f"{k} {v}" for k, v in env.items()), ""]
-    if "astar" in algo_of.values():
-        lines += ["A* has no standard meaning on benchmark functions; jiwoa's `astar` is a "
-                  "best-first search on a lattice over the box (open list of fixed capacity, "
+    if any(algorithms.canonical(a) == "lattice" for a in algo_of.values()):
+        lines += ["A* has no standard meaning on benchmark functions; jiwoa's `lattice` search "
+                  "(alias `astar`, labelled A*) is a best-first search on a lattice over the box (open list of fixed capacity, "
                   "priority f(x), neighbours +-h along each axis, h halved when no neighbour "
                   "improves) with the same evaluation budget.", ""]
-    lines += tables.function_tables(config, cells, stats, paper42, PAPER_LABELS, algo_of)
+    lines += tables.function_tables(config, cells, stats, paper42, algo_of)
     lines += ["## Friedman test", "",
               "Mean rank of each algorithm over the functions (rank 1 = lowest mean final value "
               "on a function, ties averaged).", ""]

@@ -23,21 +23,20 @@ default)::
     algorithm = "iwoa"
     options = { weight = "fixed" }
 
-Errors name the file, the key and the accepted values.
+Errors name the file, the key and the accepted values. A number must be finite: TOML's
+``inf`` and ``nan`` are rejected (:mod:`jiwoa.experiments.toml_values`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-import numbers
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from jiwoa import algorithms, compilation, problems
+from jiwoa.experiments import cells
 from jiwoa.experiments.study import Arm
+from jiwoa.experiments.toml_values import check_value, read_toml
 
 __all__ = ["ExperimentConfig", "load_config", "ConfigError"]
 
@@ -75,8 +74,8 @@ class ExperimentConfig:
         return d
 
     def fingerprint(self) -> str:
-        blob = json.dumps(self.resolved(), sort_keys=True, default=str).encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
+        """Hash of the resolved config: the key of its result cells (resume checks)."""
+        return cells.fingerprint(self.resolved())
 
 
 _SCALARS = {
@@ -87,25 +86,9 @@ _SCALARS = {
 _KEYS = tuple(_SCALARS) + ("functions", "algorithms", "arms")
 
 
-def _type_ok(value: Any, kind: type) -> bool:
-    if kind is int:
-        return isinstance(value, numbers.Integral) and not isinstance(value, bool)
-    if kind is float:
-        return isinstance(value, numbers.Real) and not isinstance(value, bool)
-    return isinstance(value, kind)
-
-
 def load_config(path: str | Path) -> ExperimentConfig:
     """Read and validate an experiment file; raise :class:`ConfigError` on any problem."""
-    path = Path(path)
-    where = str(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{where}: no such file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{where}: not valid TOML: {err}") from None
-    return parse_config(raw, where)
+    return parse_config(read_toml(path, ConfigError), str(Path(path)))
 
 
 def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
@@ -115,11 +98,8 @@ def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
             raise ConfigError(f"{where}: unknown key {key!r}; accepted: {', '.join(_KEYS)}")
     values: dict[str, Any] = {}
     for key, kind in _SCALARS.items():
-        if key in raw:
-            if not _type_ok(raw[key], kind):
-                raise ConfigError(f"{where}: key {key!r} must be a {kind.__name__}; got "
-                                  f"{type(raw[key]).__name__} {raw[key]!r}")
-            values[key] = kind(raw[key])
+        if key in raw:   # a float must be finite: TOML's inf and nan are rejected
+            values[key] = check_value(raw[key], kind, key, where=where, error=ConfigError)
     if "name" not in values:
         values["name"] = Path(where).stem
     for key in ("seed",):

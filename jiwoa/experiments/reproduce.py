@@ -27,6 +27,7 @@ from scipy import stats
 from jiwoa import plotting, problems, report
 from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
+from jiwoa.experiments.plan import count_steps as plan_steps
 from jiwoa.experiments.plan import load_plan, run_plan
 from jiwoa.experiments.study import Arm, sweep_params
 
@@ -101,7 +102,6 @@ def _plan_study(name: str, settings: Settings):
 def count_steps(settings: Settings) -> int:
     """How many times :func:`reproduce` calls its ``progress`` (resumed steps included): one
     per algorithm of each experiment, one per step of each plan study, one for the sweep."""
-    from jiwoa.experiments.plan import count_steps as plan_steps
     n = 0
     for name in EXPERIMENTS:
         config = _configure(name, settings)

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jiwoa import algorithms, analysis, compilation, core, problems, sharding
+from jiwoa.keys import sharded_trial_keys
 
 __all__ = ["Arm", "Cell", "run_cell", "run_arm", "run_group", "run_study", "sweep_param",
            "sweep_params", "arm_level"]
@@ -91,7 +92,7 @@ def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
     compilation.check_mode(compile)
     optimizer, params = arm.build(population_size, num_steps)
     problem = problems.get(problem_name)
-    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
+    keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
     level = compilation.choose_level(compile, "population",
                                      core.batch_work(optimizer, prepared, keys.shape[0]))
@@ -167,10 +168,10 @@ def _run_problems(optimizer, stacked: tuple[bool, ...], keys, problem_list, para
     outs = []
     for is_stack, problem in zip(stacked, problem_list):
         if is_stack:
-            outs.append(jax.lax.map(lambda p: core._run_batch(optimizer, keys, p, params),
+            outs.append(jax.lax.map(lambda p: core.run_batch(optimizer, keys, p, params),
                                     problem))
         else:
-            outs.append(core._run_batch(optimizer, keys, problem, params))
+            outs.append(core.run_batch(optimizer, keys, problem, params))
     return tuple(outs)
 
 
@@ -193,7 +194,7 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
     names = tuple(problem_names)
     optimizer, params = arm.build(population_size, num_steps)
     params, groups, stacked, problem_list = _problem_groups(optimizer, names, params, dtype)
-    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
+    keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     level = compilation.choose_level(compile, "population",
                                      arm_work(optimizer, names, keys.shape[0], dtype))
     compiled, info = run_problems_program.compile(level, optimizer, stacked, keys, problem_list,
@@ -271,7 +272,7 @@ def sweep_param(arm: Arm, problem_name: str, param: str, values: Iterable[float]
     optimizer, params = arm.build(population_size, num_steps)
     values = _sweep_values(optimizer, params, param, values)
     problem = problems.get(problem_name)
-    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
+    keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
     grid = jnp.asarray(values, prepared.dtype)
     level = compilation.choose_level(
@@ -284,7 +285,7 @@ def _sweep_batch(optimizer, param: str, keys, problem, params, grid):
     """Final best values ``[len(grid), num_trials]`` with Param ``param`` set to each grid value."""
 
     def one(value):
-        state, _ = core._run_batch(optimizer, keys, problem, params._replace(**{param: value}))
+        state, _ = core.run_batch(optimizer, keys, problem, params._replace(**{param: value}))
         return state.best_fitness
 
     return jax.vmap(one)(grid)
@@ -323,7 +324,7 @@ def sweep_params(arm: Arm, problem_names, param: str, values: Iterable[float], *
     values = _sweep_values(optimizer, params, param, values)
     params, groups, stacked, problem_list = _problem_groups(optimizer, names, params, dtype)
     dt = core.resolve_dtype(dtype)
-    keys = sharding.trial_keys(seed, num_trials)  # over every device, padded
+    keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     grid = jnp.asarray(values, dt)
     level = compilation.choose_level(
         compile, "population", len(values) * arm_work(optimizer, names, keys.shape[0], dt))

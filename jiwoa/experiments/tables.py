@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jiwoa import problems, report
+from jiwoa import algorithms, problems, report
 
 __all__ = ["paper_flags", "function_tables", "weight_table", "PAPER_ROUNDING"]
 
@@ -32,7 +32,7 @@ def paper_flags(problem_name: str, cell: dict) -> list[str]:
     return flags
 
 
-def function_tables(config, cells, stats, paper42, paper_labels, algo_of) -> list[str]:
+def function_tables(config, cells, stats, paper42, algo_of) -> list[str]:
     """One table per function: every arm's measured statistics beside the paper's."""
     labels = [a.label for a in config.arms]
     ref = config.reference
@@ -61,7 +61,7 @@ def function_tables(config, cells, stats, paper42, paper_labels, algo_of) -> lis
             row = [label] + [report.fmt(s[k]) for k in ("best", "mean", "std", "median", "worst")]
             pv = {}
             if paper42:
-                pv = paper42.get(f, {}).get(paper_labels.get(algo_of[label], ""), {})
+                pv = paper42.get(f, {}).get(algorithms.label(algo_of[label]), {})
                 row += [report.fmt(pv.get(k)) for k in ("best", "mean", "std")]
             if ref:
                 if label == ref:

@@ -1,0 +1,297 @@
+"""Plan files (TOML) of `jiwoa plan`: reading and validating them before anything is compiled.
+
+A plan file (TOML) holds the study's settings at the top level, the cost under ``[cost]``, an
+optional many-task section under ``[tasks]`` and the scene under ``[scene]`` (see
+:func:`jiwoa.uav.scene.parse_scene`)::
+
+    name = "plan_2d"
+    paper = "2d"                 # key of the paper's section 6 reductions, or ""
+    algorithms = ["iwoa", "woa", "iabc", "iga", "pso", "astar"]
+    reference = "iwoa"
+    num_trials = 50
+    population_size = 50
+    num_steps = 200
+    seed = 0
+    dtype = "float32"
+    compile = "auto"             # XLA optimisation level: "auto", "fast" or "full"
+    num_waypoints = 8
+    num_samples = 128
+    frame = "perpendicular"      # or "line", "absolute" (jiwoa.uav.path.decode)
+    spline = "interpolate"       # or "control"
+    astar_cell = 1.0             # grid spacing of A* (world units)
+    astar_margin = 2.0           # extra inflation of A*'s grid (default: cost d_min)
+    optimum = true               # 2-D: the exact shortest path (visibility graph)
+
+    [cost]                       # CostParams; angles in degrees
+    d_min = 2.0
+    max_turn_deg = 60.0
+    max_pitch_deg = 45.0
+
+    [tasks]                      # optional: N random pick tasks x trials in one call
+    count = 100
+    num_trials = 10
+    algorithm = "iwoa"
+    seed = 1
+
+    [scene]
+    kind = "2d"
+    ...
+
+Errors name the file, the key and what is accepted. A number must be finite: TOML's ``inf`` and
+``nan`` are rejected (:mod:`jiwoa.experiments.toml_values`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+from jiwoa import algorithms, compilation
+from jiwoa.dynamics.feasibility import FlightSettings
+from jiwoa.experiments import cells
+from jiwoa.experiments.toml_values import check_value, read_toml, value_ok
+from jiwoa.uav.path import FRAMES, CostParams, PathConfig, check_cost_params
+from jiwoa.uav.scene import SceneError, parse_scene
+
+__all__ = ["PlanStudy", "FlightStudy", "TaskSettings", "load_plan", "parse_plan",
+           "PlanConfigError", "PAPER_KEYS", "GRID_ASTAR", "is_grid_astar", "label"]
+
+# Grid/voxel A* on the scene (jiwoa.uav.grid), the paper's A* planner. Its old name in plan
+# files, "astar", is kept as an alias; the registry's "astar" (the lattice search on benchmark
+# functions) is a different algorithm and is called "lattice" here.
+GRID_ASTAR = "grid_astar"
+GRID_ASTAR_NAMES = (GRID_ASTAR, "astar")
+
+
+def is_grid_astar(name: str) -> bool:
+    """True for the grid A* planner's names in a plan file ("grid_astar", alias "astar")."""
+    return name in GRID_ASTAR_NAMES
+
+
+def label(name: str) -> str:
+    """The report label of a planner: the spec's label (IWOA, ...), "A*" for grid A*."""
+    if is_grid_astar(name):
+        return "A*"
+    return algorithms.label(name) if algorithms.is_known(name) else name
+
+PAPER_KEYS = ("", "2d", "3d", "warehouse")
+
+
+class PlanConfigError(ValueError):
+    """A bad plan file: names the file, the key and what is accepted."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSettings:
+    count: int = 100
+    num_trials: int = 10
+    algorithm: str = "iwoa"
+    seed: int = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightStudy:
+    """``[flight]``: fly every planned path with the cascaded-PID quadrotor (section 5.3)."""
+
+    vehicle: str = "outdoor"
+    speed: float = 5.0
+    accel: float = 3.0
+    rate_hz: float = 500.0
+    goal_tolerance: float = 0.5
+    altitude: float = 1.0
+    payloads: tuple = (0.0, 0.25, 0.5, 0.75, 1.0)   # kg, swept on the reference's best path
+
+    def settings(self) -> FlightSettings:
+        return FlightSettings(vehicle=self.vehicle, speed=self.speed, accel=self.accel,
+                              dt=1.0 / self.rate_hz, goal_tolerance=self.goal_tolerance,
+                              altitude=self.altitude)
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanStudy:
+    name: str
+    scene_raw: dict
+    algorithms: tuple[str, ...] = ("iwoa", "woa", "iabc", "iga", "pso", "astar")
+    description: str = ""
+    paper: str = ""
+    reference: str = "iwoa"
+    num_trials: int = 50
+    population_size: int = 50
+    num_steps: int = 200
+    seed: int = 0
+    dtype: str = "float32"
+    compile: str = "auto"
+    num_waypoints: int = 8
+    num_samples: int = 128
+    frame: str = "perpendicular"
+    spline: str = "interpolate"
+    astar_cell: float | None = None
+    astar_margin: float | None = None
+    optimum: bool = True
+    cost: tuple = ()
+    tasks: TaskSettings | None = None
+    flight: FlightStudy | None = None
+    source: str = ""
+
+    @property
+    def path_config(self) -> PathConfig:
+        return PathConfig(self.num_waypoints, self.num_samples, self.frame, self.spline)
+
+    @property
+    def cost_params(self) -> CostParams:
+        return CostParams(**dict(self.cost))
+
+    def resolved(self) -> dict:
+        d = dataclasses.asdict(self)
+        d.pop("source")
+        d["cost"] = self.cost_params._asdict()
+        return d
+
+    def fingerprint(self, planning_only: bool = False) -> str:
+        """Hash of the resolved study; ``planning_only``: without the flight settings (the
+        planners' cached cells stay valid when only ``[flight]`` changes)."""
+        d = self.resolved()
+        if planning_only:
+            d.pop("flight", None)
+        return cells.fingerprint(d)
+
+
+_TYPES = {"name": str, "description": str, "paper": str, "reference": str, "num_trials": int,
+          "population_size": int, "num_steps": int, "seed": int, "dtype": str,
+          "num_waypoints": int, "num_samples": int, "frame": str, "astar_cell": float,
+          "astar_margin": float, "optimum": bool, "spline": str, "compile": str}
+_KEYS = tuple(_TYPES) + ("algorithms", "cost", "tasks", "flight", "scene")
+_FLIGHT_KEYS = ("vehicle", "speed", "accel", "rate_hz", "goal_tolerance", "altitude", "payloads")
+_COST_KEYS = ("w_threat", "w_length", "w_altitude", "d_min", "max_turn_deg", "max_pitch_deg",
+              "penalty", "infeasible", "margin")
+_TASK_KEYS = ("count", "num_trials", "algorithm", "seed")
+
+
+_RANGES = (("num_trials", 1, 100_000), ("population_size", 2, 65536),
+           ("num_steps", 1, 1_000_000), ("seed", 0, 2**31 - 1), ("num_waypoints", 2, 256),
+           ("num_samples", 4, 100_000))
+
+
+def load_plan(path: str | Path) -> PlanStudy:
+    """Read and validate a plan file; raise :class:`PlanConfigError` on any problem."""
+    return parse_plan(read_toml(path, PlanConfigError), str(Path(path)))
+
+
+def parse_plan(raw: dict, where: str = "<plan>") -> PlanStudy:
+    """Validate a parsed plan file (the scene too) before anything is compiled."""
+    if not isinstance(raw, dict):
+        raise PlanConfigError(f"{where}: must be a table")
+    for key in raw:
+        if key not in _KEYS:
+            raise PlanConfigError(f"{where}: unknown key {key!r}; accepted: {', '.join(_KEYS)}")
+    values: dict[str, Any] = {}
+    for key, kind in _TYPES.items():
+        if key in raw:   # a float must be finite: TOML's inf and nan are rejected
+            values[key] = _check(raw[key], kind, key, where)
+    values.setdefault("name", Path(where).stem)
+    if "scene" not in raw:
+        raise PlanConfigError(f"{where}: missing table [scene]")
+    for key, low, high in _RANGES:
+        if key in values:
+            _check(values[key], int, key, where, low, high)
+    if values.get("dtype", "float32") not in ("float32", "float64"):
+        raise PlanConfigError(f"{where}: key 'dtype' must be 'float32' or 'float64'; got "
+                              f"{values['dtype']!r}")
+    if values.get("compile", "auto") not in compilation.MODES:
+        raise PlanConfigError(f"{where}: key 'compile' must be one of "
+                              f"{', '.join(compilation.MODES)}; got {values['compile']!r}")
+    if values.get("frame", "line") not in FRAMES:
+        raise PlanConfigError(f"{where}: key 'frame' must be one of {', '.join(FRAMES)}; got "
+                              f"{values['frame']!r}")
+    if values.get("paper", "") not in PAPER_KEYS:
+        raise PlanConfigError(f"{where}: key 'paper' must be one of {PAPER_KEYS}; got "
+                              f"{values['paper']!r}")
+    if "astar_margin" in values and values["astar_margin"] < 0:
+        raise PlanConfigError(f"{where}: key 'astar_margin' must be >= 0; got "
+                              f"{values['astar_margin']}")
+    if "astar_cell" in values and values["astar_cell"] <= 0:
+        raise PlanConfigError(f"{where}: key 'astar_cell' must be > 0; got {values['astar_cell']}")
+    known = set(algorithms.names()) | set(GRID_ASTAR_NAMES)
+    if "algorithms" in raw:
+        algs = raw["algorithms"]
+        if (not isinstance(algs, list) or not algs
+                or not all(isinstance(a, str) for a in algs)):
+            raise PlanConfigError(f"{where}: key 'algorithms' must be a non-empty list of names")
+        for a in algs:
+            if a not in known:
+                raise PlanConfigError(f"{where}: unknown algorithm {a!r} in 'algorithms'; "
+                                      f"accepted: {', '.join(sorted(known))}")
+        if len(set(algs)) != len(algs):
+            raise PlanConfigError(f"{where}: key 'algorithms' lists a name twice: {algs}")
+        values["algorithms"] = tuple(algs)
+    ref = values.get("reference", "iwoa")
+    if ref and ref not in values.get("algorithms", PlanStudy.algorithms):
+        raise PlanConfigError(f"{where}: key 'reference' = {ref!r} is not among 'algorithms'")
+    cost_raw = raw.get("cost", {})
+    if not isinstance(cost_raw, dict):
+        raise PlanConfigError(f"{where}: key 'cost' must be a table")
+    cost = {}
+    for key, value in cost_raw.items():
+        if key not in _COST_KEYS:
+            raise PlanConfigError(f"{where}: unknown key {key!r} in [cost]; accepted: "
+                                  f"{', '.join(_COST_KEYS)}")
+        value = _check(value, float, f"cost.{key}", where)
+        if key.endswith("_deg"):
+            cost[key[:-4]] = math.radians(value)
+        else:
+            cost[key] = value
+    try:
+        check_cost_params(CostParams(**cost))
+    except ValueError as err:
+        raise PlanConfigError(f"{where}: [cost]: {err}") from None
+    values["cost"] = tuple(sorted(cost.items()))
+    if "tasks" in raw:
+        t = raw["tasks"]
+        if not isinstance(t, dict):
+            raise PlanConfigError(f"{where}: key 'tasks' must be a table")
+        for key in t:
+            if key not in _TASK_KEYS:
+                raise PlanConfigError(f"{where}: unknown key {key!r} in [tasks]; accepted: "
+                                      f"{', '.join(_TASK_KEYS)}")
+        ts = TaskSettings(**t)
+        _check(ts.count, int, "tasks.count", where, 1, 100_000)
+        _check(ts.num_trials, int, "tasks.num_trials", where, 1, 10_000)
+        if ts.algorithm not in known or is_grid_astar(ts.algorithm):
+            raise PlanConfigError(f"{where}: key 'tasks.algorithm' must be a population "
+                                  f"algorithm; got {ts.algorithm!r}")
+        values["tasks"] = ts
+    if "flight" in raw:
+        fl = raw["flight"]
+        if not isinstance(fl, dict):
+            raise PlanConfigError(f"{where}: key 'flight' must be a table")
+        for key, value in fl.items():
+            if key not in _FLIGHT_KEYS:
+                raise PlanConfigError(f"{where}: unknown key {key!r} in [flight]; accepted: "
+                                      f"{', '.join(_FLIGHT_KEYS)}")
+            if key == "payloads":
+                if (not isinstance(value, list) or not value
+                        or not all(value_ok(v, float) and v >= 0 for v in value)):
+                    raise PlanConfigError(f"{where}: key 'flight.payloads' must be a non-empty "
+                                          "list of masses >= 0 (kg)")
+            elif key != "vehicle":
+                _check(value, float, f"flight.{key}", where)
+        fs = FlightStudy(**{k: (tuple(float(x) for x in v) if k == "payloads" else
+                                (v if k == "vehicle" else float(v))) for k, v in fl.items()})
+        try:
+            fs.settings()
+        except ValueError as err:
+            raise PlanConfigError(f"{where}: [flight]: {err}") from None
+        values["flight"] = fs
+    study = PlanStudy(scene_raw=raw["scene"], source=where, **values)
+    try:
+        parse_scene(study.scene_raw, f"{where}: [scene]")
+        study.path_config  # noqa: B018  (validates the waypoint / sample counts)
+    except (SceneError, ValueError) as err:
+        raise PlanConfigError(str(err)) from None
+    return study
+
+
+def _check(value, kind, key, where, low=None, high=None):
+    return check_value(value, kind, key, where=where, error=PlanConfigError, low=low, high=high)
