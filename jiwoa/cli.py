@@ -88,23 +88,19 @@ def build_parser() -> argparse.ArgumentParser:
                           "--out")
     _common(rep, file_key=False)
 
-    bench = sub.add_parser("bench", help="run a benchmark experiment file (configs/*.toml)")
-    bench.add_argument("--config", required=True, help="experiment TOML file")
-    bench.add_argument("--out", required=True, help="output folder")
-    bench.add_argument("--force", action="store_true",
-                       help="rerun every group instead of resuming from DIR/cells")
-    bench.add_argument("--trials", type=_positive, help="override num_trials")
-    bench.add_argument("--steps", type=_positive, help="override num_steps")
-    _common(bench)
-
-    plan = sub.add_parser("plan", help="run a UAV path-planning study (configs/plan_*.toml)")
-    plan.add_argument("--config", required=True, help="plan file (TOML)")
-    plan.add_argument("--out", required=True, help="output folder")
-    plan.add_argument("--force", action="store_true",
-                      help="rerun every algorithm instead of resuming from DIR/cells")
-    plan.add_argument("--trials", type=_positive, help="override num_trials")
-    plan.add_argument("--steps", type=_positive, help="override num_steps")
-    _common(plan)
+    for name, help_, file_help, unit in (
+            ("bench", "run a benchmark experiment file (configs/*.toml)", "experiment TOML file",
+             "group"),
+            ("plan", "run a UAV path-planning study (configs/plan_*.toml)", "plan file (TOML)",
+             "algorithm")):
+        cmd = sub.add_parser(name, help=help_)
+        cmd.add_argument("--config", required=True, help=file_help)
+        cmd.add_argument("--out", required=True, help="output folder")
+        cmd.add_argument("--force", action="store_true",
+                         help=f"rerun every {unit} instead of resuming from DIR/cells")
+        cmd.add_argument("--trials", type=_positive, help="override num_trials")
+        cmd.add_argument("--steps", type=_positive, help="override num_steps")
+        _common(cmd)
 
     cache = sub.add_parser("cache", help="where the persistent compilation cache is, its size")
     cache.add_argument("--clear", action="store_true", help="delete every cached program")

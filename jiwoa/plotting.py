@@ -127,17 +127,23 @@ def _save_atomic(fig, path: str | Path) -> Path:
     return path
 
 
+def _ground_grid(scene, n: int):
+    """The terrain's heights on an n x n grid over the scene's box: (X, Y, Z)."""
+    lo = np.asarray(scene.lower, dtype=np.float64)
+    hi = np.asarray(scene.upper, dtype=np.float64)
+    X, Y = np.meshgrid(np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n))
+    Z = np.asarray(ground_height(scene.terrain, jnp.asarray(X, scene.lower.dtype),
+                                 jnp.asarray(Y, scene.lower.dtype)))
+    return X, Y, Z
+
+
 def _draw_scene_top(ax, scene):
     nd = scene.ndim
     lo = np.asarray(scene.lower, dtype=np.float64)
     hi = np.asarray(scene.upper, dtype=np.float64)
     safety = float(scene.safety_radius)
     if scene.has_terrain:
-        xs = np.linspace(lo[0], hi[0], 120)
-        ys = np.linspace(lo[1], hi[1], 120)
-        X, Y = np.meshgrid(xs, ys)
-        Z = np.asarray(ground_height(scene.terrain, jnp.asarray(X, scene.lower.dtype),
-                                     jnp.asarray(Y, scene.lower.dtype)))
+        X, Y, Z = _ground_grid(scene, 120)
         cs = ax.contourf(X, Y, Z, levels=14, cmap="terrain", alpha=0.6)
         plt.colorbar(cs, ax=ax, label="ground height")
     for x, y, zb, zt, r in np.asarray(scene.cylinders, dtype=np.float64)[
@@ -186,11 +192,7 @@ def paths3d_figure(path: str | Path, scene, paths: Mapping[str, np.ndarray | Non
     lo = np.asarray(scene.lower, dtype=np.float64)
     hi = np.asarray(scene.upper, dtype=np.float64)
     if scene.has_terrain:
-        xs = np.linspace(lo[0], hi[0], 60)
-        ys = np.linspace(lo[1], hi[1], 60)
-        X, Y = np.meshgrid(xs, ys)
-        Z = np.asarray(ground_height(scene.terrain, jnp.asarray(X, scene.lower.dtype),
-                                     jnp.asarray(Y, scene.lower.dtype)))
+        X, Y, Z = _ground_grid(scene, 60)
         ax.plot_surface(X, Y, Z, cmap="terrain", alpha=0.5, lw=0)
     u, v = np.mgrid[0:2 * np.pi:16j, 0:np.pi:9j]
     for x, y, z, r in np.asarray(scene.spheres, dtype=np.float64)[np.asarray(scene.sphere_mask)]:

@@ -31,16 +31,7 @@ from jiwoa.ops import bees
 __all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC", "make"]
 
 
-class Config(NamedTuple):
-    """Static settings of ABC.
-
-    Attributes:
-      population_size: colony size N (>= 3): SN = ceil(N / 2) employed bees, N - SN onlookers.
-      num_steps: number of cycles T; each evaluates N points.
-    """
-
-    population_size: int = 30
-    num_steps: int = 500
+Config = bees.BeeConfig   # population_size N (>= 3), num_steps T
 
 
 class Params(NamedTuple):

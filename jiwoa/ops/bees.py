@@ -55,6 +55,7 @@ from jiwoa.ops.random import (index_from_bits, low_bits, materialize, threefry_w
                               uniform_from_bits)
 
 __all__ = [
+    "BeeConfig",
     "BeeState",
     "BeeInfo",
     "BeeDraws",
@@ -77,6 +78,18 @@ __all__ = [
 # it, so that a colony of 65536 bees does not build a 2**30-entry matrix. Both give the same
 # result (tested).
 _DENSE_CONFLICT_MAX_ENTRIES = 1 << 16
+
+
+class BeeConfig(NamedTuple):
+    """Static settings of a bee colony (ABC and IABC).
+
+    Attributes:
+      population_size: colony size N (>= 3): SN = ceil(N / 2) employed bees, N - SN onlookers.
+      num_steps: number of cycles T; each evaluates N points.
+    """
+
+    population_size: int = 30
+    num_steps: int = 500
 
 
 class BeeState(NamedTuple):
