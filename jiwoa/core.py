@@ -403,7 +403,3 @@ def run_trials(
     level = compilation.choose_level(compile, "population",
                                      batch_work(optimizer, problem, keys.shape[0]))
     return sharding.take(run_batch_program(level, optimizer, keys, problem, params), num_trials)
-
-
-_run_batch = run_batch  # TEMPORARY alias while callers move (removed before commit)
-_is_int = is_int        # TEMPORARY

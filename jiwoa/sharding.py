@@ -103,8 +103,3 @@ def take(tree: Any, num_trials: int, axis: int = 0) -> Any:
         index = (slice(None),) * axis + (slice(0, num_trials),)
         return x[index]
     return jax.tree_util.tree_map(one, tree)
-
-
-def trial_keys(key_or_seed, num_trials, devices=None):  # TEMPORARY shim while callers move
-    from jiwoa import keys
-    return keys.sharded_trial_keys(key_or_seed, num_trials, devices)

@@ -19,6 +19,7 @@ SCRIPT = textwrap.dedent("""
     import jax, numpy as np
     import jiwoa
     from jiwoa import algorithms, core, problems, sharding
+    from jiwoa.keys import sharded_trial_keys
     from jiwoa.experiments.study import Arm, run_arm, sweep_param
     from jiwoa.uav import planning
     from jiwoa.uav.scene import parse_scene
@@ -26,7 +27,7 @@ SCRIPT = textwrap.dedent("""
     assert jax.device_count() == 4, jax.devices()
     out = {}
     devices = {"one": jax.devices()[:1], "four": jax.devices()}
-    keys = sharding.trial_keys(0, 7)
+    keys = sharded_trial_keys(0, 7)
     out["padded"] = int(keys.shape[0])
     out["key_devices"] = len(keys.sharding.device_set)
     opt, params = algorithms.get("iwoa").build(8, 15)

@@ -45,6 +45,11 @@ instead of the zero of a hard clip. ``smooth=False`` uses hard clips (``jnp.clip
 textbook controller, with zero gradients through saturated limits. Below 5 % of the maximum
 speed the square root of the mixer is continued by its tangent (:func:`_speed_from_square`),
 which removes sqrt's infinite slope at 0. Norms of vectors that can vanish are guarded.
+
+Longer than 450 lines: about 230 lines of code; the rest is the documentation of the two loops,
+their gains and their limits (section 5.3), which belong beside the code that uses them. The
+position loop, the attitude loop and the motor allocation share the gain and memory types and
+one saturation rule, so they stay one module.
 """
 
 from __future__ import annotations
@@ -58,6 +63,7 @@ import numpy as np
 
 from jiwoa.dynamics import vehicle as vh
 from jiwoa.dynamics.vehicle import State, VehicleParams
+from jiwoa.numerics import cross3, dot3, safe_atan2, safe_sqrt
 
 __all__ = ["Gains", "ControllerState", "ControlInfo", "Tuning", "check_gains",
            "init_controller", "tuning", "control", "smooth_clip", "smooth_floor",
@@ -241,7 +247,7 @@ def radial_clip(v, limit, smooth: bool = True):
 
 def _radial_scale(r2, limit, smooth):
     """The factor of :func:`radial_clip` for a vector of squared norm ``r2``."""
-    r = vh._safe_sqrt(r2)
+    r = safe_sqrt(r2)
     if not smooth:
         # (a where, not limit / max(r, tiny): the reverse pass of that divides by tiny^2,
         # which underflows to 0 at r = 0 and gave a NaN gradient from a hover start)
@@ -357,15 +363,15 @@ def _control(t: Tuning, state, memory, ref, dt, smooth):
     u_norm = jnp.sqrt(u[0] * u[0] + u[1] * u[1] + u_z * u_z)    # >= u_z >= u_min > 0
     z_d = tuple(c / u_norm for c in u)
     heading = (jnp.cos(yaw_ref), jnp.sin(yaw_ref), jnp.zeros_like(yaw_ref))
-    hz = _dot(heading, z_d)
+    hz = dot3(heading, z_d)
     x_d = tuple(h - hz * z for h, z in zip(heading, z_d))
-    x_d = tuple(c * jax.lax.rsqrt(jnp.maximum(_dot(x_d, x_d), 1e-12)) for c in x_d)
+    x_d = tuple(c * jax.lax.rsqrt(jnp.maximum(dot3(x_d, x_d), 1e-12)) for c in x_d)
     R = vh._rotation(q)
     z_b = (R[0][2], R[1][2], R[2][2])
     # |u| <= u_max already: only the lower limit remains (one clip, not two: a second smooth
     # clip would bend the top of the range again and could not deliver u_max)
-    thrust = smooth_floor(a.mass * _dot(u, z_b), t.thrust_min, t.thrust_span, smooth)
-    tilt_sp = vh.safe_atan2(vh._safe_sqrt(u[0] * u[0] + u[1] * u[1]), u_z)
+    thrust = smooth_floor(a.mass * dot3(u, z_b), t.thrust_min, t.thrust_span, smooth)
+    tilt_sp = safe_atan2(safe_sqrt(u[0] * u[0] + u[1] * u[1]), u_z)
 
     # 4. attitude P -> body-rate set-point, limited. Tilt first (PX4's reduced attitude):
     # the shortest rotation R_t of the body z axis onto z_d (axis k = z_b x z_d, |k| = sin)
@@ -375,13 +381,13 @@ def _control(t: Tuning, state, memory, ref, dt, smooth):
     # couples them: 12 deg past the tilt limit in a 2.5 rad yaw at 45 deg tilt, outdoor.)
     z_d_body = tuple(R[0][i] * z_d[0] + R[1][i] * z_d[1] + R[2][i] * z_d[2] for i in range(3))
     e_roll, e_pitch = -z_d_body[1], z_d_body[0]
-    k = _cross(z_b, z_d)
+    k = cross3(z_b, z_d)
     x_b = (R[0][0], R[1][0], R[2][0])
-    kx = _cross(k, x_b)
-    kkx = _cross(k, kx)
-    denom = jnp.maximum(1.0 + _dot(z_b, z_d), 1e-6)
+    kx = cross3(k, x_b)
+    kkx = cross3(k, kx)
+    denom = jnp.maximum(1.0 + dot3(z_b, z_d), 1e-6)
     x_t = tuple(xb + a1 + a2 / denom for xb, a1, a2 in zip(x_b, kx, kkx))
-    yaw_err = vh.safe_atan2(_dot(z_d, _cross(x_t, x_d)), _dot(x_t, x_d))
+    yaw_err = safe_atan2(dot3(z_d, cross3(x_t, x_d)), dot3(x_t, x_d))
     w_sp = tuple(smooth_clip(x, -lim, lim, smooth) for x, lim in zip(
         (t.k_att[0] * e_roll, t.k_att[0] * e_pitch, t.k_att[1] * yaw_err), t.rate_limit))
 
@@ -390,7 +396,7 @@ def _control(t: Tuning, state, memory, ref, dt, smooth):
     dw_sp = [kw * (s - x) - kd * (x - xp) / dt
              for kw, s, x, kd, xp in zip(t.k_w, w_sp, w, t.k_wd, w_prev)]
     Jw = tuple(j * x for j, x in zip(J, w))
-    gyro = _cross(w, Jw)
+    gyro = cross3(w, Jw)
     torque = [j * d + c for j, d, c in zip(J, dw_sp, gyro)]
     rotor_top = a.kf * a.max_speed * a.max_speed
     headroom = jnp.minimum(0.25 * thrust, rotor_top - 0.25 * thrust)
@@ -415,14 +421,6 @@ def _control(t: Tuning, state, memory, ref, dt, smooth):
     info = (thrust, tilt_sp, w_sp, tuple(torque), tuple(saturated), thrust_saturated,
             tilt_saturated)
     return tuple(command), memory, info
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def _split(x):

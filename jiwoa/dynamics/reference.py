@@ -65,6 +65,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jiwoa.dynamics.rollout import Reference
+from jiwoa.numerics import default_float_dtype, safe_norm, safe_normalize, safe_sqrt
 
 __all__ = ["Reference", "scene_to_ned", "ned_to_scene", "from_samples", "minimum_time",
            "arc_length"]
@@ -102,25 +103,7 @@ def ned_to_scene(points: Any) -> Any:
 
 
 # --------------------------------------------------------------------------- guarded maths
-
-
-def _safe_norm(v: jax.Array, tiny: float = 0.0) -> jax.Array:
-    """``|v|`` over the last axis, with gradient 0 (not NaN) where ``|v|^2 <= tiny``."""
-    sq = jnp.sum(v * v, axis=-1)
-    ok = sq > tiny
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
-
-
-def _safe_normalize(v: jax.Array, tiny: float) -> jax.Array:
-    """``v / |v|`` over the last axis; 0 (gradient 0) where ``|v|^2 <= tiny``."""
-    sq = jnp.sum(v * v, axis=-1, keepdims=True)
-    ok = sq > tiny
-    return jnp.where(ok, v * jax.lax.rsqrt(jnp.where(ok, sq, 1.0)), 0.0)
-
-
-def _safe_sqrt(x: jax.Array) -> jax.Array:
-    ok = x > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, 1.0)), 0.0)
+# (safe_norm, safe_normalize, safe_sqrt: jiwoa.numerics; here with ``tiny`` below)
 
 
 def _wrap(x: jax.Array) -> jax.Array:
@@ -146,8 +129,8 @@ def arc_length(samples: Any, *, cumulative: bool = False) -> jax.Array:
     if x.ndim < 2:
         raise ValueError(f"samples must be [..., M, D]; got shape {x.shape}")
     if not jnp.issubdtype(x.dtype, jnp.floating):
-        x = x.astype(jnp.result_type(float))
-    seg = _safe_norm(jnp.diff(x, axis=-2), _tiny(x.dtype))
+        x = x.astype(default_float_dtype())
+    seg = safe_norm(jnp.diff(x, axis=-2), tiny=_tiny(x.dtype))
     if not cumulative:
         return jnp.sum(seg, axis=-1)
     zero = jnp.zeros(seg.shape[:-1] + (1,), seg.dtype)
@@ -198,7 +181,7 @@ def minimum_time(length: Any, speed: Any, accel: Any) -> Any:
 
 def _minimum_time(length, speed, accel):
     """JAX trapezoid: (duration, peak speed, acceleration time, cruise time)."""
-    peak = jnp.minimum(speed, _safe_sqrt(accel * length))
+    peak = jnp.minimum(speed, safe_sqrt(accel * length))
     t_acc = peak / accel
     cruise = jnp.maximum(length - peak * t_acc, 0.0) / speed
     return 2 * t_acc + cruise, peak, t_acc, cruise
@@ -253,7 +236,7 @@ def _vertex_tangents(direction: jax.Array, nonzero: jax.Array, tiny: float) -> j
     # sample k sits between segment k-1 (before) and segment k (after)
     before_k = jnp.concatenate([zero, before], axis=0)    # [M]
     after_k = jnp.concatenate([after, zero], axis=0)      # [M]
-    bisector = _safe_normalize(before_k + after_k, tiny)
+    bisector = safe_normalize(before_k + after_k, tiny=tiny)
     # Ends (no segment before / after): the bisector at the far end of the end segment
     # reflected about that segment's direction, exact on a circle (the chord alone is half a
     # turning angle off, which would also halve the curvature on the end segments).
@@ -261,7 +244,7 @@ def _vertex_tangents(direction: jax.Array, nonzero: jax.Array, tiny: float) -> j
     last = jnp.maximum(prev[-1], 0)                       # last non-degenerate segment
 
     def reflect(b, u):
-        r = _safe_normalize(2 * jnp.sum(u * b) * u - b, tiny)
+        r = safe_normalize(2 * jnp.sum(u * b) * u - b, tiny=tiny)
         return jnp.where(jnp.sum(r * r) > 0, r, u)
 
     start = reflect(bisector[first + 1], direction[first])
@@ -275,7 +258,7 @@ def _vertex_tangents(direction: jax.Array, nonzero: jax.Array, tiny: float) -> j
 def _vertex_yaw(tangent: jax.Array) -> jax.Array:
     """Unwrapped NED heading atan2(T_e, T_n) at each sample; vertical samples hold."""
     h = tangent[:, :2]
-    hn = _safe_norm(h)
+    hn = safe_norm(h)
     valid = hn > VERTICAL_TOLERANCE
     n = h.shape[0]
     safe_h = jnp.where(valid[:, None], h, jnp.ones_like(h))
@@ -293,9 +276,9 @@ def _from_ned(points, speed, accel, dt, num_steps):
     dtype = points.dtype
     tiny = _tiny(dtype)
     seg = jnp.diff(points, axis=0)                              # [M-1, 3]
-    seg_len = _safe_norm(seg, tiny)                             # [M-1]
+    seg_len = safe_norm(seg, tiny=tiny)                         # [M-1]
     nonzero = seg_len > 0
-    direction = _safe_normalize(seg, tiny)                      # [M-1, 3]
+    direction = safe_normalize(seg, tiny=tiny)                  # [M-1, 3]
     s_k = jnp.concatenate([jnp.zeros((1,), dtype), jnp.cumsum(seg_len)])   # [M]
     length = s_k[-1]
     tangent = _vertex_tangents(direction, nonzero, tiny)        # [M, 3]
@@ -315,7 +298,7 @@ def _from_ned(points, speed, accel, dt, num_steps):
 
     t0, t1 = tangent[k], tangent[k + 1]
     w = (1 - fc) * t0 + fc * t1                                 # [T, 3]
-    w_norm = _safe_norm(w, tiny)[:, None]
+    w_norm = safe_norm(w, tiny=tiny)[:, None]
     ok_w = w_norm > 0
     inv_w = jnp.where(ok_w, 1.0 / jnp.where(ok_w, w_norm, 1.0), 0.0)
     unit = w * inv_w
@@ -364,7 +347,7 @@ def from_samples(samples: Any, *, speed: Any, accel: Any, dt: Any, num_steps: in
         raise ValueError(f"samples must be [M, 2] or [M, 3] with M >= 2; got shape {shape}")
     x = jnp.asarray(samples)
     if not jnp.issubdtype(x.dtype, jnp.floating):
-        x = x.astype(jnp.result_type(float))
+        x = x.astype(default_float_dtype())
     value = _concrete(samples)
     if value is not None and not np.all(np.isfinite(value)):
         raise ValueError("samples must be finite")

@@ -26,6 +26,7 @@ from jiwoa.dynamics import control as ctl
 from jiwoa.dynamics import vehicle as vh
 from jiwoa.dynamics.control import Gains
 from jiwoa.dynamics.vehicle import State, VehicleParams
+from jiwoa.numerics import float_dtype, safe_atan2, safe_norm, safe_sqrt
 
 __all__ = ["Reference", "Flight", "TrackingError", "rollout", "tracking_error",
            "hover_reference", "step_reference", "figure_eight_reference", "check_reference",
@@ -206,7 +207,7 @@ def rollout(vehicle: VehicleParams, gains: Gains, reference: Reference,
         new, thrust = vh._advance(frame, state, command, dt)
         q = state[2]
         R = vh._rotation(q)
-        tilt = vh.safe_atan2(vh._safe_sqrt(R[0][2] * R[0][2] + R[1][2] * R[1][2]), R[2][2])
+        tilt = safe_atan2(safe_sqrt(R[0][2] * R[0][2] + R[1][2] * R[1][2]), R[2][2])
         thrust_sp, tilt_sp, _, _, rotor_sat, thrust_sat, tilt_sat = info
         out = (state[0], state[1], vh._euler(R), tilt, state[3], new[4], command, thrust,
                thrust_sp, tilt_sp, rotor_sat, thrust_sat, tilt_sat)
@@ -227,15 +228,8 @@ def tracking_error(flight: Flight, reference: Reference) -> TrackingError:
     """
     err = flight.position - reference.position.astype(flight.position.dtype)
     sq = jnp.sum(err * err, axis=-1)
-    mean_sq = jnp.mean(sq)
-    rms = jnp.where(mean_sq > 0, jnp.sqrt(jnp.where(mean_sq > 0, mean_sq, 1.0)), 0.0)
-    return TrackingError(rms=rms, max=jnp.max(vh.safe_norm(err)))
-
-
-def _float_dtype(dtype):
-    if dtype is None:
-        return jnp.zeros(()).dtype
-    return jnp.dtype(dtype)
+    rms = safe_sqrt(jnp.mean(sq))
+    return TrackingError(rms=rms, max=jnp.max(safe_norm(err)))
 
 
 def _num_steps(num_steps) -> int:
@@ -253,9 +247,13 @@ def _point(value, name, dtype):
 
 
 def hover_reference(position, num_steps: int, yaw=0.0, dtype=None) -> Reference:
-    """Hold ``position`` (NED, m) at heading ``yaw`` for ``num_steps`` samples."""
+    """Hold ``position`` (NED, m) at heading ``yaw`` for ``num_steps`` samples.
+
+    ``dtype`` (every reference builder): any floating dtype; ``None`` is JAX's default float
+    dtype, float32 unless x64 is enabled (:func:`jiwoa.numerics.float_dtype`).
+    """
     num_steps = _num_steps(num_steps)
-    dtype = _float_dtype(dtype)
+    dtype = float_dtype(dtype)
     pos = _point(position, "position", dtype)
     zero = jnp.zeros((num_steps, 3), dtype)
     return Reference(position=jnp.broadcast_to(pos, (num_steps, 3)), velocity=zero,
@@ -271,7 +269,7 @@ def step_reference(start, goal, num_steps: int, step_index: int = 1, yaw=0.0,
     if isinstance(step_index, bool) or not isinstance(step_index, (int, np.integer)) \
             or not 0 <= step_index <= num_steps:
         raise ValueError(f"step_index must be an integer in [0, num_steps]; got {step_index!r}")
-    dtype = _float_dtype(dtype)
+    dtype = float_dtype(dtype)
     a, b = _point(start, "start", dtype), _point(goal, "goal", dtype)
     after = (jnp.arange(num_steps) >= step_index)[:, None]
     zero = jnp.zeros((num_steps, 3), dtype)
@@ -291,7 +289,7 @@ def figure_eight_reference(center, size, period, num_steps: int, dt: float = DEF
     """
     num_steps = _num_steps(num_steps)
     dt = _check_dt(dt)
-    dtype = _float_dtype(dtype)
+    dtype = float_dtype(dtype)
     c = _point(center, "center", dtype)
     if not float(size) > 0 or not float(period) > 0 or not float(ramp) > 0:
         raise ValueError(f"size, period and ramp must be > 0; got {size!r}, {period!r}, "

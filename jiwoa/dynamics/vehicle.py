@@ -49,6 +49,10 @@ leaves the inertia unchanged.
 
 Units: SI throughout (kg, m, s, N, rad/s). The Crazyflie's source numbers are per RPM^2; they
 are converted with ``1 RPM = 2 pi / 60 rad/s`` (:data:`RPM`).
+
+Longer than 450 lines: about 210 lines of code; the rest documents the rigid-body model, the
+frames and where each preset's constants come from. The model, its presets and its integrator
+are one unit (every other dynamics module imports all three).
 """
 
 from __future__ import annotations
@@ -60,10 +64,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jiwoa.numerics import float_dtype, safe_atan2, safe_norm, safe_sqrt
+
 __all__ = ["VehicleParams", "State", "crazyflie", "outdoor", "RPM", "check_vehicle",
            "total_mass", "max_thrust", "thrust_to_weight", "hover_rotor_speed", "hover_state",
            "mixer_matrix", "rotor_wrench", "rotation_matrix", "euler_angles",
-           "quaternion_from_euler", "accelerations", "step", "ROTOR_LAYOUT", "ROTOR_SPIN"]
+           "quaternion_from_euler", "accelerations", "step", "ROTOR_LAYOUT", "ROTOR_SPIN",
+           "safe_norm", "safe_atan2"]  # the last two: jiwoa.numerics's, re-exported
 
 RPM = 2.0 * math.pi / 60.0  # rad/s per revolution per minute
 
@@ -265,7 +272,8 @@ def hover_state(vehicle: VehicleParams, position=(0.0, 0.0, 0.0), yaw=0.0,
     if dtype is None:
         dtype = jnp.asarray(position).dtype
         if not jnp.issubdtype(dtype, jnp.floating):
-            dtype = jnp.zeros(()).dtype
+            dtype = None  # the policy's default (jiwoa.numerics.float_dtype)
+    dtype = float_dtype(dtype)
     pos = jnp.asarray(position, dtype)
     yaw = jnp.asarray(yaw, dtype)
     zero = jnp.zeros((3,), dtype)
@@ -277,8 +285,9 @@ def hover_state(vehicle: VehicleParams, position=(0.0, 0.0, 0.0), yaw=0.0,
 
 
 def mixer_matrix(vehicle: VehicleParams, dtype=None) -> jax.Array:
-    """``[4, 4]``: ``(thrust, torque_x, torque_y, torque_z) = M @ rotor_thrusts``."""
-    dtype = jnp.zeros(()).dtype if dtype is None else dtype
+    """``[4, 4]``: ``(thrust, torque_x, torque_y, torque_z) = M @ rotor_thrusts`` in ``dtype``
+    (default: JAX's default float dtype, :func:`jiwoa.numerics.float_dtype`)."""
+    dtype = float_dtype(dtype)
     d = jnp.asarray(vehicle.arm_length, dtype) / math.sqrt(2.0)
     c = jnp.asarray(vehicle.torque_coefficient, dtype) / jnp.asarray(
         vehicle.thrust_coefficient, dtype)
@@ -297,36 +306,13 @@ def rotor_wrench(vehicle: VehicleParams, rotor_speed: jax.Array):
     return wrench[0], wrench[1:]
 
 
-def safe_norm(v, axis=-1):
-    """Euclidean norm with a zero (not NaN) gradient at the zero vector."""
-    s = jnp.sum(v * v, axis=axis)
-    return _safe_sqrt(s)
-
-
-def _safe_sqrt(s):
-    pos = s > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
-
-
-def safe_atan2(y, x):
-    """atan2 with atan2(0, 0) = 0 and a zero (not NaN) gradient there."""
-    zero = (y == 0) & (x == 0)
-    return jnp.where(zero, 0.0, jnp.arctan2(jnp.where(zero, 0.0, y), jnp.where(zero, 1.0, x)))
-
-
 # ---------------------------------------------------------------------------------------------
 # Kernels on tuples of scalars. Inside a vmapped scan every quantity is then a [batch] array:
 # XLA's CPU code is several times slower on arrays whose minor axis has 3 or 4 entries (see
 # jiwoa.uav.path), and the reverse pass of stacks and slices of tiny vectors is worse still.
-# The public functions below wrap them for [3] / [4] arrays.
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
+# The public functions below wrap them for [3] / [4] arrays. Guarded norms, square roots and
+# angles, and dot / cross products of 3-tuples: jiwoa.numerics (safe_norm and safe_atan2 are
+# re-exported here by the import above).
 
 def _rotation(q):
     """Rows of the body -> world rotation of a unit quaternion (a tuple of 3 tuples)."""
@@ -339,7 +325,7 @@ def _rotation(q):
 def _euler(R):
     """ZYX (roll, pitch, yaw) of rotation rows R; pitch by atan2 (finite at +-90 deg)."""
     roll = safe_atan2(R[2][1], R[2][2])
-    pitch = safe_atan2(-R[2][0], _safe_sqrt(R[2][1] * R[2][1] + R[2][2] * R[2][2]))
+    pitch = safe_atan2(-R[2][0], safe_sqrt(R[2][1] * R[2][1] + R[2][2] * R[2][2]))
     yaw = safe_atan2(R[1][0], R[0][0])
     return roll, pitch, yaw
 

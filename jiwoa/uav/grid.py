@@ -69,6 +69,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jiwoa.numerics import float_dtype
+
 __all__ = ["GridPath", "astar", "moves"]
 
 
@@ -139,21 +141,6 @@ def _allowed_moves(occupied: jax.Array) -> jax.Array:
     return jnp.stack(rows, axis=1)
 
 
-def _float_dtype(dtype):
-    if dtype is None:
-        return jnp.dtype(jnp.float32)
-    try:
-        dt = jnp.dtype(dtype)
-    except TypeError as err:
-        raise ValueError(f"dtype must be a floating dtype; got {dtype!r}") from err
-    if not jnp.issubdtype(dt, jnp.floating):
-        raise ValueError(f"dtype must be a floating dtype; got {dt}")
-    if dt.itemsize == 8 and not jax.config.jax_enable_x64:
-        raise ValueError(f"dtype={dt} needs jax x64 enabled (jax.config.update('jax_enable_x64', "
-                         "True) or `with jax.enable_x64(True):`)")
-    return dt
-
-
 def _cell_argument(name: str, value, ndim: int) -> jax.Array:
     arr = jnp.asarray(value)
     if arr.shape != (ndim,):
@@ -176,8 +163,9 @@ def astar(occupied: jax.Array, start: jax.Array, goal: jax.Array, *,
       max_path: rows of ``GridPath.cells`` (static); default ``prod(shape)``, enough for any
         path. A longer optimal path is truncated to its first ``max_path`` cells and flagged by
         ``truncated``; ``found`` and ``cost`` are unaffected.
-      dtype: float dtype of ``cost`` and of the search's g/f scores; default float32. float64
-        needs jax x64 enabled.
+      dtype: float dtype of ``cost`` and of the search's g/f scores (any floating dtype);
+        default ``None``: JAX's default float dtype, float32 unless x64 is enabled
+        (:func:`jiwoa.numerics.float_dtype`). float64 needs jax x64 enabled.
 
     Returns:
       :class:`GridPath`. ``start == goal`` (free) gives found, cost 0, length 1, expanded 1.
@@ -208,7 +196,7 @@ def astar(occupied: jax.Array, start: jax.Array, goal: jax.Array, *,
     if isinstance(max_path, bool) or not isinstance(max_path, (int, np.integer)) or max_path < 1:
         raise ValueError(f"max_path must be a positive int or None; got {max_path!r}")
     max_path = int(max_path)
-    fdt = _float_dtype(dtype)
+    fdt = float_dtype(dtype)
     return _search(occ, start, goal, max_path, fdt)
 
 

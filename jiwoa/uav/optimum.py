@@ -75,6 +75,10 @@ segment-circle test. It is an upper bound on the true length; as the resolution 
 to the shortest length in the 16-direction metric, which exceeds the Euclidean one by at most
 ``2 sin(atan(1/2) / 2) / sin(atan(1/2)) - 1 ~ 2.75 %`` (0 for paths along the 16 directions), and
 gaps narrower than about a cell are lost.
+
+Longer than 450 lines: one algorithm (visibility graph of tangent segments and arcs, then
+Dijkstra), about 310 lines of code and 120 of documentation of the geometry. Splitting the
+tangent geometry from the search would make public what only this search uses.
 """
 
 from __future__ import annotations
@@ -84,6 +88,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
 
 __all__ = ["ShortestPath", "shortest_path_circles", "grid_shortest_length", "ARC_STEP_DEG"]
 
@@ -448,9 +454,6 @@ def grid_shortest_length(centers, radii, start, goal, lower, upper, resolution: 
     >= the true shortest length; it tends to the 16-direction length (<= 2.75 % longer) as
     ``resolution`` grows, and misses gaps narrower than about ``h``. For tests only.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-
     if lower is None or upper is None:
         raise ValueError("grid_shortest_length needs a finite box")
     c, r, s, g, lo, hi, tol = _scene(centers, radii, start, goal, lower, upper)

@@ -43,7 +43,11 @@ Everything below is computed on the polyline through those dense samples (segmen
   and feasibility is judged at the limit itself.
 
 Everything is finite with finite gradients for every finite input (norms and angles of zero
-vectors are guarded); tested.
+vectors are guarded: :mod:`jiwoa.numerics`); tested.
+
+Longer than 450 lines: about 280 lines of code and 120 of documentation of the cost's readings
+(above). The decoding, the clearance, the cost terms and the constraint violations share the
+dense samples and the per-segment clearance inside one traced function, so they stay together.
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jiwoa.core import Problem
+from jiwoa.numerics import safe_atan2, safe_norm, safe_norm_rows
 from jiwoa.uav import spline
 from jiwoa.uav.scene import Scene, ground_height
 
@@ -150,18 +155,6 @@ class PathTerms(NamedTuple):
     max_turn: jax.Array         # radians
     mean_turn: jax.Array
     max_pitch: jax.Array
-
-
-def _safe_norm(v, axis=-1):
-    s = jnp.sum(v * v, axis=axis)
-    pos = s > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
-
-
-def _safe_atan2(y, x):
-    """atan2 with atan2(0, 0) = 0 and a zero (not NaN) gradient there."""
-    zero = (y == 0) & (x == 0)
-    return jnp.where(zero, 0.0, jnp.arctan2(jnp.where(zero, 0.0, y), jnp.where(zero, 1.0, x)))
 
 
 def waypoint_dims(scene: Scene, config: PathConfig) -> int:
@@ -308,7 +301,7 @@ def segment_clearance(a, b, scene: Scene) -> jax.Array:
                                    scene.terrain)
         ca = a[2] - ground_height(t, a[0], a[1])
         cb = b[2] - ground_height(t, b[0], b[1])
-        slack = jnp.abs(ab[2]) + terrain_slope_bound(a, ab, t) * _norm_rows(ab[:2])
+        slack = jnp.abs(ab[2]) + terrain_slope_bound(a, ab, t) * safe_norm_rows(ab[:2])
         best = jnp.minimum(best, 0.5 * (ca + cb - slack))
     return best
 
@@ -339,12 +332,6 @@ def terrain_slope_bound(a, ab, terrain, reach=0.0) -> jax.Array:
     return terrain.base_lipschitz + jax.lax.fori_loop(0, peaks.shape[0], peak, zero)
 
 
-def _norm_rows(rows):
-    s = sum(r * r for r in rows)
-    pos = s > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
-
-
 def _inverse_square(ab):
     l2 = sum(v * v for v in ab)
     return 1.0 / jnp.where(l2 > 0, l2, 1.0)
@@ -355,7 +342,7 @@ def _segment_ball_distance(a, ab, inv, center, radius):
     rows; exact (the closest point of the segment)."""
     ac = [center[k] - u for k, u in enumerate(a)]
     s = jnp.clip(sum(u * v for u, v in zip(ac, ab)) * inv, 0.0, 1.0)
-    return _norm_rows([u - s * v for u, v in zip(ac, ab)]) - radius
+    return safe_norm_rows([u - s * v for u, v in zip(ac, ab)]) - radius
 
 
 def _threat(seg_len, clearance, d_min):
@@ -385,13 +372,13 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
     a = [r[:-1] for r in pts]
     b = [r[1:] for r in pts]
     seg = [v - u for u, v in zip(a, b)]
-    seg_len = _norm_rows(seg)
-    horiz = _norm_rows(seg[:2])
+    seg_len = safe_norm_rows(seg)
+    horiz = safe_norm_rows(seg[:2])
     clear = segment_clearance(a, b, scene)
     safety = scene.safety_radius.astype(dt)
     lower = scene.lower.astype(dt)
     upper = scene.upper.astype(dt)
-    diag = _safe_norm(upper - lower)
+    diag = safe_norm(upper - lower)
     nd = scene.ndim
 
     threat = jnp.sum(_threat(seg_len, clear, p.d_min))               # F1 (5.5)
@@ -418,8 +405,8 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
     # points a rounding error apart): its turning angle is 0, not rounding noise
     tol = (TURN_TOLERANCE * diag) ** 2
     short = (jnp.sum(u * u, axis=-1) <= tol) | (jnp.sum(v * v, axis=-1) <= tol)
-    beta = jnp.where(short, 0.0, _safe_atan2(jnp.abs(jnp.where(short, 0.0, cross)),
-                                             jnp.where(short, 1.0, jnp.sum(u * v, axis=-1))))
+    beta = jnp.where(short, 0.0, safe_atan2(jnp.abs(jnp.where(short, 0.0, cross)),
+                                            jnp.where(short, 1.0, jnp.sum(u * v, axis=-1))))
     turn = jnp.sum(jnp.maximum(beta - p.max_turn, 0.0))
     turn_m = jnp.sum(jnp.maximum(beta - p.max_turn + m / diag, 0.0))
     if nd == 3:

@@ -31,10 +31,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from jiwoa import algorithms, compilation, core, sharding
+from jiwoa.keys import check_num_trials, sharded_trial_keys, trial_keys
+from jiwoa.numerics import resolve_dtype
 from jiwoa.uav import grid
 from jiwoa.uav.path import (CostParams, PathConfig, PathData, PathTerms, check_cost_params,
-                            decode, evaluate, evaluate_nodes, path_problem, sample)
-from jiwoa.uav.scene import Scene
+                            decode, evaluate, evaluate_nodes, path_problem, sample,
+                            segment_clearance, terrain_slope_bound)
+from jiwoa.uav.scene import Scene, SceneError, cast_scene, check_endpoint
 
 __all__ = ["PlanResult", "plan", "plan_astar", "plan_tasks", "TasksResult", "occupancy",
            "astar_grid_shape"]
@@ -89,7 +92,7 @@ def _score(positions, scene, cost, config):
 
 
 def _plan_program(optimizer, keys, problem, params, config):
-    state, trace = core._run_batch(optimizer, keys, problem, params)
+    state, trace = core.run_batch(optimizer, keys, problem, params)
     terms, pts, nodes = _score(state.best_position, problem.data.scene, problem.data.params,
                                config)
     return nodes, trace.curve, terms, pts
@@ -129,8 +132,8 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
          cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
          num_trials: int = 50, seed: int = 0, dtype: Any = None, compile: str = "auto",
          **options) -> PlanResult:
-    """``num_trials`` plans of ``algorithm`` (a name from ``jiwoa.algorithms.names()``; "astar"
-    here means grid A*, see :func:`plan_astar`) as one compiled call.
+    """``num_trials`` plans of ``algorithm`` (a name from ``jiwoa.algorithms.names()``, or
+    "grid_astar", alias "astar", for grid A*: see :func:`plan_astar`) as one compiled call.
 
     ``compile``: "auto", "fast" or "full" (:mod:`jiwoa.compilation`)."""
     compilation.check_mode(compile)
@@ -140,7 +143,7 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
     spec = algorithms.get(algorithm)
     optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
     problem = path_problem(scene, config, cost)
-    keys = sharding.trial_keys(seed, _trials(num_trials))  # over every device, padded
+    keys = sharded_trial_keys(seed, check_num_trials(num_trials))  # over every device, padded
     problem, params = core.prepare(optimizer, problem, params, dtype)
     level = compilation.choose_level(compile, "plan", plan_work(keys.shape[0], num_steps,
                                                                 population_size, config))
@@ -152,12 +155,6 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
     nodes, curves, terms, pts = sharding.take((nodes, curves, terms, pts), num_trials)
     return _result(algorithm, scene, nodes, curves, terms, pts,
                    np.ones(num_trials, dtype=bool), info, run_s)
-
-
-def _trials(num_trials):
-    if not core._is_int(num_trials) or not 1 <= int(num_trials) <= 1_000_000:
-        raise ValueError(f"num_trials must be an integer in [1, 1000000]; got {num_trials!r}")
-    return int(num_trials)
 
 
 def _result(name, scene, nodes, curves, terms, pts, found, info, run_s):
@@ -206,7 +203,7 @@ def occupancy(scene: Scene, cell: float, dtype=jnp.float32, margin: float = 0.0)
     cell within two cell diagonals of either whose centre keeps the safety radius (uninflated)
     is free, so A* can leave the start and reach the goal.
     """
-    from jiwoa.uav.path import segment_clearance, terrain_slope_bound
+    dtype = resolve_dtype(dtype)
     shape = astar_grid_shape(scene, cell)
     pts = _cell_centres(scene, shape, cell, dtype)
     clear = segment_clearance(pts, pts, scene)
@@ -253,7 +250,10 @@ def _astar_program(scene, occ, cell, config, cost):
     # the start and goal are valid points (the scene checks them), but their cells can fall
     # inside the inflation margin: they are always free, so A* can leave and reach them
     occ = occ.at[tuple(start_c)].set(False).at[tuple(goal_c)].set(False)
-    res = grid.astar(occ, start_c, goal_c)
+    # the search's g/f scores in float32 whatever the scene's dtype, as they always were (grid
+    # A*'s own default follows JAX's, float64 under x64: that would change which of several
+    # equal-cost paths `jiwoa plan`, run in float64, reports)
+    res = grid.astar(occ, start_c, goal_c, dtype=jnp.float32)
     world = lo[None] + cell * res.cells.astype(dt)
     way = _resample(world, res.length, scene.start[:nd], scene.goal[:nd], config.num_waypoints)
     full = way if nd == 3 else jnp.concatenate([way, jnp.zeros((way.shape[0], 1), dt)], 1)
@@ -295,7 +295,7 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
     """
     compilation.check_mode(compile)
     check_cost_params(cost)
-    dt = core.resolve_dtype(dtype)
+    dt = resolve_dtype(dtype)
     lo, hi = _grid_box(scene)
     if cell is None:
         cell = float(np.max(hi - lo)) / (100.0 if scene.ndim == 2 else 60.0)
@@ -309,7 +309,6 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
     if cells > 4_000_000:
         raise ValueError(f"cell = {cell} gives a grid of {cells} cells; the limit is 4,000,000: "
                          "choose a larger cell")
-    from jiwoa.uav.scene import cast_scene
     scene = cast_scene(scene, dt)
     cost = CostParams(*(jnp.asarray(v, dt) for v in cost))
     t0 = time.perf_counter()
@@ -324,7 +323,7 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
     run_s = time.perf_counter() - t0
     terms = jax.tree_util.tree_map(lambda v: np.asarray(v)[None], terms)
     nd = scene.ndim
-    return PlanResult(algorithm="astar", waypoints=np.asarray(nodes)[None, 1:-1, :nd],
+    return PlanResult(algorithm="grid_astar", waypoints=np.asarray(nodes)[None, 1:-1, :nd],
                       samples=np.asarray(pts)[None, :, :nd], terms=terms,
                       curves=np.asarray(terms.cost, dtype=np.float64)[:, None],
                       found=np.asarray(found)[None], compile_s=compile_s, run_s=run_s,
@@ -392,7 +391,6 @@ def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfi
     message. ``compile``: "auto", "fast" or "full" (:mod:`jiwoa.compilation`).
     """
     compilation.check_mode(compile)
-    from jiwoa.uav.scene import SceneError, _check_endpoint
     nd = scene.ndim
     starts = np.asarray(starts, dtype=np.float64)
     goals = np.asarray(goals, dtype=np.float64)
@@ -405,13 +403,13 @@ def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfi
     for i in range(len(starts)):
         for label, p in (("start", starts[i]), ("goal", goals[i])):
             try:
-                _check_endpoint(scene, p, label, f"task {i}")
+                check_endpoint(scene, p, label, f"task {i}")
             except SceneError as err:
                 raise SceneError(str(err)) from None
     spec = algorithms.get(algorithm)
     optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
     problem = path_problem(scene, config, cost)
-    keys = core.trial_keys(seed, _trials(num_trials))
+    keys = trial_keys(seed, check_num_trials(num_trials))
     problem, params = core.prepare(optimizer, problem, params, dtype)
     dt = problem.dtype
     s, g = jnp.asarray(starts, dt), jnp.asarray(goals, dt)

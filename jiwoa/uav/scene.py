@@ -24,6 +24,10 @@ Kinds:
 Distances (used by ``jiwoa.uav.path``): a sphere's is exact; a capped vertical cylinder's is
 ``max(radial, vertical)`` excess, exact beside and above/below it and an *under*-estimate near
 its rims (conservative); the terrain's is the vertical clearance ``z - ground(x, y)``.
+
+Longer than 450 lines: about 390 lines of code for the four scene kinds' one pytree, its TOML
+parsing and validation, the seeded random obstacles and the host-side clearance used to check
+them; every kind goes through the same validation path, which is why they share a module.
 """
 
 from __future__ import annotations
@@ -37,8 +41,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jiwoa.numerics import resolve_dtype, safe_sqrt
+
 __all__ = ["Scene", "Terrain", "SceneError", "KINDS", "parse_scene", "scene_to_dict",
-           "ground_height", "terrain_lipschitz", "FAR"]
+           "ground_height", "terrain_lipschitz", "check_endpoint", "cast_scene", "FAR"]
 
 KINDS = ("2d", "3d", "terrain", "warehouse")
 FAR = 1.0e6  # the half-height of a 2-D circle's cylinder
@@ -115,18 +121,12 @@ jax.tree_util.register_dataclass(
 # Ground height (section 5.1), jax.numpy; also used on NumPy arrays on the host.
 
 
-def _safe_radius(x, y, xp):
-    s = x * x + y * y
-    pos = s > 0
-    return xp.where(pos, xp.sqrt(xp.where(pos, s, 1.0)), 0.0)
-
-
 def ground_height(terrain: Terrain, x, y, xp=jnp):
     """Terrain height at (x, y) (section 5.1); finite with finite gradients everywhere."""
     a, b, c, d, e, f, g = (terrain.coef[..., i] for i in range(7))
     u = x / terrain.scale
     v = y / terrain.scale
-    r = _safe_radius(u, v, xp)
+    r = safe_sqrt(u * u + v * v, xp=xp)  # |(u, v)|, guarded at 0 (jiwoa.numerics)
     z0 = (xp.sin(v + a) + b * xp.sin(u) + c * xp.cos(d * r) + e * xp.cos(v)
           + f * xp.sin(f * r) + g * xp.cos(v))
     if xp is np:
@@ -369,17 +369,16 @@ def parse_scene(raw: Mapping, where: str = "scene", dtype: Any = np.float32) -> 
                      sphere_mask=smask, cylinders=cyl, cylinder_mask=cmask, terrain=terrain,
                      kind=kind, ndim=ndim, has_terrain=kind == "terrain", name=name)
     for label, point in (("start", start), ("goal", goal)):
-        _check_endpoint(scene_np, point, label, where)
+        check_endpoint(scene_np, point, label, where)
     return cast_scene(scene_np, dtype)
 
 
 def cast_scene(scene: Scene, dtype: Any) -> Scene:
     """The scene with floating leaves as jax arrays of ``dtype`` (masks stay bool).
 
-    float64 without JAX's 64-bit mode is a ValueError, not a silent float32 scene.
+    float64 without JAX's 64-bit mode is a ValueError, not a silent float32 scene
+    (:func:`jiwoa.numerics.resolve_dtype`; ``None``: JAX's default float dtype).
     """
-    from jiwoa.core import resolve_dtype
-
     dtype = resolve_dtype(dtype)
 
     def cast(leaf):
@@ -458,7 +457,10 @@ def _warehouse_columns(raw: Mapping, where: str, lower, upper) -> list[list[floa
             for i in range(rows) for j in range(per_row)]
 
 
-def _check_endpoint(scene: Scene, p: np.ndarray, label: str, where: str):
+def check_endpoint(scene: Scene, p: np.ndarray, label: str, where: str) -> None:
+    """:class:`SceneError` ``"{where}: ..."`` naming ``label`` unless the point ``p`` ``[3]``
+    (NumPy; 2-D scenes: z = 0) is a valid start or goal: inside the box, inside the altitude
+    band (3-D) and at least ``safety_radius`` from every obstacle and the terrain."""
     lo, hi = np.asarray(scene.lower), np.asarray(scene.upper)
     if not np.all((lo <= p) & (p <= hi)):
         _fail(where, f"key {label!r} = {p[:scene.ndim].tolist()} lies outside the bounds "
