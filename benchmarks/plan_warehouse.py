@@ -37,10 +37,9 @@ def time_plans(name, scene, study, repeats, trials=50):
     problem = path_problem(scene, config, study.cost_params)
     keys = core.trial_keys(0, trials)
     problem, params = core.prepare(optimizer, problem, params, "float32")
-    t0 = time.perf_counter()
     level = planning.plan_level("auto", trials, 200, 50, config)
-    compiled, _ = planning.plan_program.compile(level, optimizer, keys, problem, params, config)
-    compile_s = time.perf_counter() - t0
+    compiled, info = planning.plan_program.compile(level, optimizer, keys, problem, params, config)
+    compile_s = info.seconds
     walls = []
     feasible = None
     for _ in range(repeats):

@@ -13,8 +13,8 @@ from __future__ import annotations
 from jiwoa.algorithms import abc, aco, ga, iabc, iga, iwoa, lattice, pso, woa
 from jiwoa.algorithms._spec import AlgorithmSpec, Range
 
-__all__ = ["AlgorithmSpec", "Range", "names", "get", "register", "label", "canonical", "is_known", "iwoa",
-           "woa", "pso", "ga", "abc", "aco", "lattice", "iabc", "iga"]
+__all__ = ["AlgorithmSpec", "Range", "names", "get", "register", "label", "canonical",
+           "is_known", "iwoa", "woa", "pso", "ga", "abc", "aco", "lattice", "iabc", "iga"]
 
 _REGISTRY: dict[str, AlgorithmSpec] = {}
 _ALIASES: dict[str, str] = {}

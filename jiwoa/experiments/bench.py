@@ -175,9 +175,10 @@ def _write_outputs(config, out: Path, cells, elapsed: float, resumed: int) -> No
              "", "Environment: " + ", ".join(f"{k} {v}" for k, v in env.items()), ""]
     if any(algorithms.canonical(a) == "lattice" for a in algo_of.values()):
         lines += ["A* has no standard meaning on benchmark functions; jiwoa's `lattice` search "
-                  "(alias `astar`, labelled A*) is a best-first search on a lattice over the box (open list of fixed capacity, "
-                  "priority f(x), neighbours +-h along each axis, h halved when no neighbour "
-                  "improves) with the same evaluation budget.", ""]
+                  "(alias `astar`, labelled A*) is a best-first search on a lattice over the "
+                  "box (open list of fixed capacity, priority f(x), neighbours +-h along each "
+                  "axis, h halved when no neighbour improves) with the same evaluation "
+                  "budget.", ""]
     lines += tables.function_tables(config, cells, stats, paper42, algo_of)
     lines += ["## Friedman test", "",
               "Mean rank of each algorithm over the functions (rank 1 = lowest mean final value "

@@ -2,7 +2,7 @@
 
 Each (arm, problem) cell is ONE compiled, vmapped call over all trials; every arm sees the same
 trial keys, so uniform-initialised arms start from the same populations (paired samples).
-Compilation is timed apart from execution (ahead-of-time ``lower().compile()``).
+Compilation is timed apart from execution (ahead of time, ``compilation.Program.compile``).
 """
 
 from __future__ import annotations

@@ -9,14 +9,14 @@ and many pick tasks in one call.
   occupancy grid: a cell is blocked when its centre's clearance is below the safety radius
   plus half a cell diagonal (times ``1 + L_g`` for terrain), so the polyline through free cell
   centres keeps the safety radius (the cells holding the start and the goal are always
-  free: those points are valid, but may lie inside the inflation margin). Its path is resampled to the same number of waypoints
-  (evenly by arc length), turned into the same B-spline and scored with the same cost.
+  free: those points are valid, but may lie inside the inflation margin). Its path is
+  resampled to the same number of waypoints (evenly by arc length), turned into the same B-spline and scored with the same cost.
   A* is deterministic: one plan, whatever the number of trials.
 * :func:`plan_tasks` plans N (start, goal) pairs in one scene x ``num_trials`` trials as one
   call (vmap over tasks of vmap over trials): the warehouse's many pick tasks.
 
-Timing: compilation is measured apart (``lower().compile()``); ``run_s`` is the wall time of
-the compiled batch, ``seconds_per_plan`` = ``run_s / num_trials``.
+Timing: compilation is measured apart (``compilation.Program.compile``); ``run_s`` is the wall
+time of the compiled batch, ``seconds_per_plan`` = ``run_s / num_trials``.
 """
 
 from __future__ import annotations
