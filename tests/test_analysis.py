@@ -119,3 +119,18 @@ def test_weight_table_reports_ties_as_ties():
     cells[("fixed", "F4")] = cell("fixed", [1.0, 2.0])
     text = "\n".join(weight_table(cells, ("F4",), ["fixed", "linear", "adaptive"], {}))
     assert "| multimodal | best | linear = adaptive < fixed | tied |" in text
+
+
+def test_paper_flags_use_the_std_bound_on_mean_minus_best():
+    """max(mean - x_i) <= std (n - 1) / sqrt(n) (ddof = 1): the F9 IWOA cell of Table 4.2
+    (best -10.15, mean -9.099, std 5.06e-3 over 50 trials) cannot be true."""
+    from jiwoa.experiments.tables import paper_flags
+
+    tables = report.load_paper_tables()["table_4_2_algorithms"]
+    assert any("exceeds std (n - 1) / sqrt(n)" in f for f in paper_flags("F9", tables["F9"]["IWOA"]))
+    # the bound is attained by one low value and n - 1 equal ones: not flagged there
+    x = np.full(50, 3.0)
+    x[0] = 1.0
+    cell = {"best": float(x.min()), "mean": float(x.mean()), "std": float(x.std(ddof=1))}
+    assert paper_flags("F1", cell) == []
+    assert paper_flags("F1", dict(cell, mean=cell["mean"] * 1.05))   # a little beyond: flagged

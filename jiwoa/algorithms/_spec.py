@@ -97,6 +97,10 @@ class AlgorithmSpec:
       ranges: accepted range of each param (:class:`Range`); params not named are not checked.
       aliases: other registry names of the same algorithm (an old name kept working).
       description: one line for reports.
+      defaults: where the default params come from (the literature, or jiwoa's own choice),
+        one sentence for the report's "how each algorithm was tuned" section.
+      tuned: the params whose defaults were chosen by measurements on jiwoa's own test
+        functions (F1-F9), each with how; empty when every default is the literature's.
     """
 
     name: str
@@ -110,11 +114,15 @@ class AlgorithmSpec:
     ranges: Mapping[str, Range] = dataclasses.field(default_factory=dict)
     aliases: tuple[str, ...] = ()
     description: str = ""
+    defaults: str = ""
+    tuned: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
-        unknown = [k for k in self.ranges if k not in self.params_type._fields]
-        if unknown:
-            raise ValueError(f"ranges of algorithm {self.name!r} name unknown params: {unknown}")
+        for what, names in (("ranges", self.ranges), ("tuned", self.tuned)):
+            unknown = [k for k in names if k not in self.params_type._fields]
+            if unknown:
+                raise ValueError(f"{what} of algorithm {self.name!r} name unknown params: "
+                                 f"{unknown}")
 
     @property
     def check_params(self) -> ParamsCheck:

@@ -69,5 +69,6 @@ SPEC = AlgorithmSpec(
     choices={},
     ranges={"limit_factor": Range(0.0, note="limit = limit_factor * SN * D")},
     description="artificial bee colony (Karaboga 2005)",
+    defaults="limit = SN x D (limit_factor 1; Karaboga 2005).",
 )
 make = SPEC.make

@@ -74,5 +74,7 @@ SPEC = AlgorithmSpec(
     ranges={"pc": Range(0.0, 1.0), "eta_c": Range(0.0), "eta_m": Range(0.0),
             "mutations_per_individual": Range(0.0)},
     description="real-coded GA: tournament, SBX, polynomial mutation, elitism",
+    defaults=("pc = 0.9, eta_c = eta_m = 20, pm = 1/D, 2 elites: the customary real-coded "
+              "settings (Deb 2001; Deb et al. 2002)."),
 )
 make = SPEC.make

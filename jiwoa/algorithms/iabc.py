@@ -64,5 +64,6 @@ SPEC = AlgorithmSpec(
     ranges={"limit_factor": Range(0.0, note="limit = limit_factor * SN * D"),
             "c": Range(0.0, note="psi ~ U(0, c)")},
     description="gbest-guided artificial bee colony (Zhu & Kwong 2010)",
+    defaults="limit = SN x D (Karaboga 2005), C = 1.5 (Zhu & Kwong 2010).",
 )
 make = SPEC.make

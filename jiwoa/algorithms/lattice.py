@@ -327,5 +327,9 @@ SPEC = AlgorithmSpec(
     choices={},
     ranges={"lattice_fraction": Range(0.0, 1.0, low_open=True)},
     description="A*-style best-first lattice search with g = 0 (jiwoa's reading of the paper's A*)",
+    defaults=("The paper gives none: the search and its one param are jiwoa's reading of the "
+              "paper's A* (capacity 4N)."),
+    tuned={"lattice_fraction": "0.1 from a sweep of 0.02-0.4 on F1, F3, F4, F5, F7, F9 "
+                               "(20 trials x 500 steps; the parameter's docstring)"},
 )
 make = SPEC.make

@@ -184,5 +184,7 @@ SPEC = AlgorithmSpec(
             # > 0: a zero clamp would freeze the swarm
             "vmax_fraction": Range(0.0, low_open=True)},
     description="global-best PSO, inertia 0.9 -> 0.4 (Shi & Eberhart 1998)",
+    defaults=("w 0.9 -> 0.4 (Shi & Eberhart 1998), c1 = c2 = 2 (Kennedy & Eberhart 1995), "
+              "velocity clamp 0.2 of the box width (a customary value, not tuned here)."),
 )
 make = SPEC.make

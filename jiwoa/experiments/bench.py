@@ -106,6 +106,38 @@ def _run_experiment(config, out, *, force, progress):
     return out / "REPORT.md"
 
 
+def tuning_section(names) -> list[str]:
+    """The report's "How each algorithm was tuned": where each algorithm's defaults come from,
+    and every param chosen by measurements on jiwoa's own test functions (from the specs)."""
+    specs = {algorithms.canonical(n): algorithms.get(n) for n in names}
+    rows = []
+    for spec in specs.values():
+        tuned = "; ".join(f"`{k}`: {v}" for k, v in spec.tuned.items()) or "none"
+        rows.append([spec.label, spec.defaults or "-", tuned])
+    lines = ["## How each algorithm was tuned", "",
+             "The defaults of every algorithm, and the params chosen on this study's own test "
+             "functions. An algorithm with tuned params had an advantage the others did not: "
+             "read its lead on those functions with that in mind.", ""]
+    return lines + [report.markdown_table(["algorithm", "defaults from", "tuned on F1-F9"],
+                                          rows), ""]
+
+
+def _initial_sentence(config: ExperimentConfig) -> str:
+    """What the initial populations of the arms have in common, said truthfully: every
+    algorithm draws N uniform points from the trial's key, except the arms whose whale config
+    asks for Tent chaotic initialisation (IWOA's default, section 3.1)."""
+    tent = []
+    for arm in config.arms:
+        optimizer, _ = arm.build(config.population_size, config.num_steps)
+        if getattr(optimizer.config, "init", "uniform") == "tent":
+            tent.append(arm.label)
+    if not tent:
+        return "so every algorithm starts trial i from the same uniform initial population."
+    return ("every algorithm starts trial i from the same uniform initial population, except "
+            f"{', '.join(tent)}, which start{'s' if len(tent) == 1 else ''} from a Tent chaotic "
+            "population drawn from the same key (section 3.1).")
+
+
 def _summaries(config: ExperimentConfig, cells) -> dict:
     ref = config.reference
     stats = {}
@@ -167,7 +199,8 @@ def _write_outputs(config, out: Path, cells, elapsed: float, resumed: int) -> No
              f"Settings: {config.num_trials} trials x {config.num_steps} steps, population "
              f"{config.population_size}, {config.dtype}, seed {config.seed}; every algorithm "
              "gets the same evaluation budget (population x (steps + 1)) and, in trial i, the "
-             "same initial population (fold_in(key(seed), i)). Each algorithm runs all its "
+             "same key (fold_in(key(seed), i)); " + _initial_sentence(config) + " Each "
+             "algorithm runs all its "
              "functions and trials as one compiled program. Compile + run seconds of all groups: "
              f"{sum(c.compile_s + c.run_s for c in cells.values()):.1f} s; this invocation "
              f"took {elapsed:.1f} s"
@@ -180,6 +213,7 @@ def _write_outputs(config, out: Path, cells, elapsed: float, resumed: int) -> No
                   "axis, h halved when no neighbour improves) with the same evaluation "
                   "budget.", ""]
     lines += tables.function_tables(config, cells, stats, paper42, algo_of)
+    lines += tuning_section(algo_of.values())
     lines += ["## Friedman test", "",
               "Mean rank of each algorithm over the functions (rank 1 = lowest mean final value "
               "on a function, ties averaged).", ""]

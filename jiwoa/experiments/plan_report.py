@@ -17,7 +17,8 @@ from jiwoa.uav import planning
 from jiwoa.uav.path import PathTerms
 from jiwoa.uav.scene import scene_to_dict
 
-__all__ = ["summarise", "best_trial", "write_outputs", "REPORT_FIELDS"]
+__all__ = ["summarise", "best_trial", "write_outputs", "REPORT_FIELDS", "cost_target",
+           "time_to_target"]
 
 _FIELDS = PathTerms._fields
 
@@ -62,15 +63,75 @@ def summarise(res: planning.PlanResult, num_steps: int) -> dict:
     return out
 
 
-def _reduction(ref: dict, other: dict) -> dict:
-    """IWOA's distance and time reductions against another planner (percent of the other)."""
-    def pct(a, b):
-        return None if a is None or b is None or b == 0 else 100.0 * (b - a) / b
-    lr = (ref["length_feasible"] or {}).get("mean")
-    lo = (other["length_feasible"] or {}).get("mean")
-    return {"distance_pct": pct(lr, lo),
-            "time_pct": pct(ref["seconds_to_converge_mean"], other["seconds_to_converge_mean"]),
-            "plan_time_pct": pct(ref["seconds_per_plan"], other["seconds_per_plan"])}
+def _pct(a, b):
+    """100 (b - a) / b: a's reduction against b (None when either is missing or b is 0)."""
+    if a is None or b is None or b == 0 or not (math.isfinite(a) and math.isfinite(b)):
+        return None
+    return 100.0 * (b - a) / b
+
+
+def cost_target(results: dict) -> float:
+    """The common cost target of the time comparison: the median final cost of the worst
+    planner (the highest median final cost among the planners of the study), so that every
+    planner reaches it in at least half of its trials."""
+    return max(float(np.median(np.asarray(r.terms.cost, dtype=np.float64)))
+               for r in results.values())
+
+
+def time_to_target(res: planning.PlanResult, target: float) -> np.ndarray:
+    """Per trial, the seconds until the best-so-far cost first reaches ``target`` (inf when
+    it never does): the plan's seconds times the fraction of its steps spent (the curve
+    includes the initial population; A* is one step, its whole plan time)."""
+    curves = np.asarray(res.curves, dtype=np.float64)
+    reached = curves <= target
+    first = np.where(reached.any(axis=1), reached.argmax(axis=1), -1)
+    seconds = res.seconds_per_plan * (first + 1) / curves.shape[1]
+    return np.where(first >= 0, seconds, np.inf)
+
+
+def _reduction(ref: planning.PlanResult, other: planning.PlanResult, ref_s: dict,
+               other_s: dict, target: float) -> dict:
+    """The reference planner's distance and time reductions against another (Section 6), in
+    the fair definitions (REPORT.md says them):
+
+    * distance: paired over trials: trial i of both planners (the same seed index; grid A*'s
+      single deterministic plan pairs with every trial) where BOTH are feasible,
+      ``100 mean((L_other - L_ref) / L_other)``, with the number of pairs and both success
+      rates beside it;
+    * time: to a common cost target (:func:`cost_target`): ``100 (T_other - T_ref) /
+      T_other`` with T the lower median time to target over all trials (inf for a planner
+      that misses it in more than half of them), and the fraction of trials reaching it.
+
+    The earlier definitions (mean feasible lengths, each planner's own convergence time) are
+    kept as ``*_unpaired`` / ``*_own_convergence`` for comparison."""
+    lr = np.asarray(ref.terms.length, dtype=np.float64)
+    lo = np.asarray(other.terms.length, dtype=np.float64)
+    okr, oko = ref.success, other.success
+    n = max(lr.size, lo.size)
+    lr, lo = np.broadcast_to(lr, (n,)) if lr.size == 1 else lr, \
+        np.broadcast_to(lo, (n,)) if lo.size == 1 else lo
+    okr = np.broadcast_to(okr, (n,)) if okr.size == 1 else okr
+    oko = np.broadcast_to(oko, (n,)) if oko.size == 1 else oko
+    both = okr & oko
+    paired = (float(100.0 * np.mean((lo[both] - lr[both]) / lo[both])) if both.any()
+              else None)
+    tr, to = time_to_target(ref, target), time_to_target(other, target)
+    # the lower median (no interpolation with an inf): reached in at least half the trials
+    med = lambda t: float(np.quantile(t, 0.5, method="inverted_cdf"))  # noqa: E731
+    lf_r = (ref_s["length_feasible"] or {}).get("mean")
+    lf_o = (other_s["length_feasible"] or {}).get("mean")
+    return {"distance_pct": paired, "pairs": int(both.sum()),
+            "success_ref": float(np.mean(ref.success)),
+            "success_other": float(np.mean(other.success)),
+            "time_pct": _pct(med(tr), med(to)),
+            "time_to_target_ref": med(tr),
+            "time_to_target_other": med(to),
+            "reached_ref": float(np.mean(np.isfinite(tr))),
+            "reached_other": float(np.mean(np.isfinite(to))),
+            "distance_pct_unpaired": _pct(lf_r, lf_o),
+            "time_pct_own_convergence": _pct(ref_s["seconds_to_converge_mean"],
+                                             other_s["seconds_to_converge_mean"]),
+            "plan_time_pct": _pct(ref_s["seconds_per_plan"], other_s["seconds_per_plan"])}
 
 
 def best_trial(res: planning.PlanResult) -> int | None:
@@ -112,8 +173,9 @@ def write_outputs(study, scene, results, opt, tasks, out: Path, elapsed: float,
         for n, r in results.items():
             summaries[n]["flight"] = _flight_summary(flights, n, r.success)
     ref = study.reference
-    reductions = {n: _reduction(summaries[ref], s) for n, s in summaries.items()
-                  if ref in summaries and n != ref}
+    target = cost_target(results)
+    reductions = {n: _reduction(results[ref], results[n], summaries[ref], s, target)
+                  for n, s in summaries.items() if ref in summaries and n != ref}
     paper = report.load_paper_tables().get("section_6_path_planning_reductions", {}).get(
         study.paper, {}) if study.paper else {}
     if opt is not None and opt["found"]:
@@ -135,6 +197,7 @@ def write_outputs(study, scene, results, opt, tasks, out: Path, elapsed: float,
         "scene": scene_to_dict(scene),
         "summary": summaries,
         "reductions_vs": reductions,
+        "cost_target": target,
         "paper": paper,
         "optimum": None if opt is None else {k: v for k, v in opt.items() if k != "points"}
         | {"points": np.asarray(opt["points"]).tolist()},
@@ -170,7 +233,7 @@ def write_outputs(study, scene, results, opt, tasks, out: Path, elapsed: float,
                                title=f"{study.name}: {study.reference}'s best path, flown")
     report.atomic_write_text(out / "REPORT.md", _markdown(study, scene, summaries, reductions,
                                                            paper, opt, tasks, env, elapsed,
-                                                           flights))
+                                                           flights, target))
     return out / "REPORT.md"
 
 
@@ -201,7 +264,7 @@ def _f(v, digits=3):
 
 
 def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elapsed,
-              flights=None) -> str:
+              flights=None, target=float("nan")) -> str:
     nd = scene.ndim
     ncyl = int(np.sum(scene.cylinder_mask))
     nsph = int(np.sum(scene.sphere_mask))
@@ -275,28 +338,37 @@ def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elaps
     if reductions:
         ref = label(study.reference)
         lines += [f"## {ref}'s reductions against each planner", "",
-                  "distance = 100 (L_other - L_ref) / L_other with L the mean feasible length; "
-                  "time = the same with the mean time to converge (the paper's 'computation "
-                  "time'; every population algorithm spends the same evaluations, so the time "
-                  "per plan differs only by overheads: also shown). The paper's Section 6 "
-                  "figures beside.", ""]
+                  "**distance** = mean over the trials in which BOTH planners are feasible "
+                  "(trial i against trial i; grid A*'s one plan against every trial) of "
+                  "100 (L_other - L_ref) / L_other; `pairs` is how many trials that is, beside "
+                  "both success rates. **time** = 100 (T_other - T_ref) / T_other with T the "
+                  "(lower) median time to reach a common cost target over all trials; the target is "
+                  f"the median final cost of the worst planner ({target:.4g}), so every planner "
+                  "reaches it in at least half of its trials (`reached` = the fraction that "
+                  "does). Every population planner spends the same evaluations, so the time "
+                  "per plan differs only by overheads (last column). The paper's Section 6 "
+                  "figures beside; the paper does not define its time or distance.", ""]
         vs = paper.get("vs", {})
         rows = []
         for n, r in reductions.items():
             p = vs.get(label(n), {})
             rows.append([label(n), _f(r["distance_pct"], 2),
+                         f"{r['pairs']} ({100 * r['success_ref']:.0f}% / "
+                         f"{100 * r['success_other']:.0f}%)",
                          _f(p.get("distance_pct"), 2), _f(r["time_pct"], 2),
+                         f"{100 * r['reached_ref']:.0f}% / {100 * r['reached_other']:.0f}%",
                          _f(p.get("time_pct"), 2), _f(r["plan_time_pct"], 2)])
         shown = {label(n) for n in reductions}
         for column, p in list(vs.items()) + ([("average", paper["average"])]
                                              if "average" in paper else []):
             if column not in shown:  # the paper's figure, for a planner this study did not run
                 rows.append([f"{column} (not run)" if column != "average" else "paper's average",
-                             "-", _f(p.get("distance_pct"), 2), "-", _f(p.get("time_pct"), 2),
-                             "-"])
+                             "-", "-", _f(p.get("distance_pct"), 2), "-", "-",
+                             _f(p.get("time_pct"), 2), "-"])
         lines += [report.markdown_table(
-            ["vs", "distance % (jiwoa)", "distance % (paper)", "time % (jiwoa)",
-             "time % (paper)", "time per plan %"], rows), ""]
+            ["vs", "distance % (jiwoa)", "pairs (success ref / other)", "distance % (paper)",
+             "time % (jiwoa)", "reached ref / other", "time % (paper)", "time per plan %"],
+            rows), ""]
         if "notes" in paper:
             lines += [f"Paper's notes: {paper['notes']}", ""]
     if tasks is not None:

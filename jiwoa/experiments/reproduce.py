@@ -111,6 +111,19 @@ def count_steps(settings: Settings) -> int:
     return n + 1   # the P_alpha sweep: one call
 
 
+def _flight_sentence(plan_sections: dict) -> str:
+    """What this run did about the flight checks (section 5.3), from what it ran."""
+    flown = [n for n, (study, _) in plan_sections.items() if study.flight is not None]
+    if not plan_sections:
+        return ("Path planning and its flight checks were not run in this invocation "
+                "(`--no-plans`).")
+    if not flown:
+        return "The plan studies of this run have no `[flight]` table: no path was flown."
+    return (f"Flight checks (section 5.3): every planned path of {', '.join(flown)} was flown "
+            "by the cascaded-PID quadrotor model and checked (tracking error, tilt, saturation, "
+            "clearance of the flown trajectory); see each plan section's flight table.")
+
+
 def reproduce(out: str | Path, settings: Settings = Settings(),
               progress: Callable[[str], None] | None = None, *, force: bool = False) -> Path:
     """Run every experiment and the sweep; write ``out/REPORT.md`` and ``out/results.json``.
@@ -162,9 +175,7 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
              "Each section is also a `jiwoa bench` run of its own, in the folder named in its "
              "title, with `results.json`, `table.csv` and figures.", "",
              "Environment: " + ", ".join(f"{k} {v}" for k, v in env.items()), "",
-             "Not yet implemented by jiwoa, so absent here rather than estimated: the flight "
-             "checks of the quadrotor model (section 5.3).",
-             ""]
+             _flight_sentence(plan_sections), ""]
     for name, text in zip(ran, sections):
         head, _, body = text.partition("\n")
         lines += [f"{head} (folder `{name}/`)", body, ""]

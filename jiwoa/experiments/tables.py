@@ -13,8 +13,14 @@ __all__ = ["paper_flags", "function_tables", "weight_table", "PAPER_ROUNDING"]
 PAPER_ROUNDING = 5e-4
 
 
-def paper_flags(problem_name: str, cell: dict) -> list[str]:
-    """Reasons why a paper cell (best/mean/std) cannot be true for this function."""
+def paper_flags(problem_name: str, cell: dict, num_trials: int = 50) -> list[str]:
+    """Reasons why a paper cell (best/mean/std over ``num_trials`` trials; the paper ran 50)
+    cannot be true for this function.
+
+    Besides the optimum and order checks: the best of n values is at most
+    ``std (n - 1) / sqrt(n)`` below their mean (std with ddof = 1; the bound is reached when
+    one value is low and the other n - 1 are equal), so ``mean - best`` beyond that (with the
+    printed rounding allowed) is impossible."""
     f_star = problems.get(problem_name).optimum
     tol = PAPER_ROUNDING * max(1.0, abs(f_star))
     flags = []
@@ -29,6 +35,13 @@ def paper_flags(problem_name: str, cell: dict) -> list[str]:
         flags.append("negative standard deviation")
     if std is not None and best is not None and mean is not None and std == 0 and mean != best:
         flags.append("zero std with mean != best")
+    elif std is not None and best is not None and mean is not None and std > 0:
+        n = int(num_trials)
+        bound = (std * (n - 1) / np.sqrt(n) * (1 + PAPER_ROUNDING)
+                 + PAPER_ROUNDING * (abs(mean) + abs(best)))
+        if mean - best > bound:
+            flags.append(f"mean - best = {report.fmt(mean - best)} exceeds std (n - 1) / sqrt(n)"
+                         f" = {report.fmt(std * (n - 1) / np.sqrt(n))} for n = {n} trials")
     return flags
 
 
