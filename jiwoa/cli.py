@@ -34,9 +34,9 @@ __all__ = ["main"]
 def _functions(text: str) -> tuple[str, ...]:
     names = tuple(t.strip() for t in text.split(",") if t.strip())
     for n in names:
-        if n not in problems.names():
+        if n not in problems.names(rotated=True):
             raise argparse.ArgumentTypeError(
-                f"unknown function {n!r}; accepted: {', '.join(problems.names())}")
+                f"unknown function {n!r}; accepted: {', '.join(problems.names(rotated=True))}")
     return names
 
 

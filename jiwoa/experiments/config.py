@@ -127,11 +127,11 @@ def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
     if not isinstance(functions, list) or not functions or not all(
             isinstance(f, str) for f in functions):
         raise ConfigError(f"{where}: key 'functions' must be a non-empty list of names from "
-                          f"{', '.join(problems.names())}")
+                          f"{', '.join(problems.names(rotated=True))}")
     for f in functions:
-        if f not in problems.names():
+        if f not in problems.names(rotated=True):
             raise ConfigError(f"{where}: key 'functions': unknown function {f!r}; accepted: "
-                              f"{', '.join(problems.names())}")
+                              f"{', '.join(problems.names(rotated=True))}")
     if len(set(functions)) != len(functions):
         raise ConfigError(f"{where}: key 'functions' lists a function twice")
 

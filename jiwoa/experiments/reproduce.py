@@ -6,7 +6,8 @@ and writes one ``REPORT.md`` that holds every section:
 
 1. ``table42``: Table 4.2, seven algorithms on F1-F9 beside the paper's numbers;
 2. ``table41``: Table 4.1, IWOA's fixed / linear / adaptive inertia weights;
-3. ``shifted``: the seven algorithms on F1s-F6s (optimum moved off the centre);
+3. ``shifted``: the seven algorithms on F1s-F6s (optimum moved off the centre) and F1r-F6r
+   (the same, rotated), then the centre-bias table beside Table 4.2's F1-F6;
 4. the P_alpha sweep (vmap over P_alpha, every function in one call);
 5. the four path-planning studies of ``configs/plan_*.toml`` (section 6), with ``jiwoa plan``'s
    runner, each into a folder of its own.
@@ -15,6 +16,7 @@ and writes one ``REPORT.md`` that holds every section:
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 import time
 from pathlib import Path
@@ -24,7 +26,7 @@ import jax
 import numpy as np
 from scipy import stats
 
-from jiwoa import plotting, problems, report
+from jiwoa import algorithms, plotting, problems, report
 from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
 from jiwoa.experiments.plan import count_steps as plan_steps
@@ -73,7 +75,9 @@ def _configure(name: str, settings: Settings) -> ExperimentConfig | None:
     changes["compile"] = settings.compile
     subset = settings.shifted if name == "shifted" else settings.functions
     if subset is not None:
-        kept = tuple(f for f in config.functions if f in subset)
+        # a rotated variant comes with its shifted one (F1s selects F1s and F1r)
+        kept = tuple(f for f in config.functions
+                     if f in subset or (f.endswith("r") and f[:-1] + "s" in subset))
         if not kept:
             return None
         changes["functions"] = kept
@@ -109,6 +113,39 @@ def count_steps(settings: Settings) -> int:
     for name in PLANS if settings.plans is None else settings.plans:
         n += plan_steps(_plan_study(name, settings))
     return n + 1   # the P_alpha sweep: one call
+
+
+def centre_bias_section(out: Path, ran: dict) -> list[str]:
+    """Median final error of every algorithm on F_k (Table 4.2), F_ks (shifted) and F_kr
+    (shifted and rotated), k = 1..6, side by side: which results measure the algorithm and
+    which the box centre (or the coordinate axes)."""
+    if "shifted" not in ran:
+        return []
+    medians: dict[str, dict[str, float]] = {}
+    arms: list[str] = []
+    for name in ("table42", "shifted"):
+        path = out / name / "results.json"
+        if name not in ran or not path.exists():
+            continue
+        for cell in json.loads(path.read_text(encoding="utf-8"))["cells"]:
+            medians.setdefault(cell["problem"], {})[cell["arm"]] = cell["error_summary"]["median"]
+            if cell["arm"] not in arms:
+                arms.append(cell["arm"])
+    rows = []
+    for k in range(1, 7):
+        for variant in (f"F{k}", f"F{k}s", f"F{k}r"):
+            if variant in medians:
+                rows.append([variant] + [report.fmt(medians[variant].get(a), 2) for a in arms])
+    if not rows:
+        return []
+    return ["## Centre bias: F1-F6 at the centre, shifted, shifted and rotated", "",
+            "Median final error (f - f*) per algorithm. `F_k` is Table 4.2's function (five of "
+            "the six optima at the centre of the box), `F_ks` moves the optimum off centre, "
+            "`F_kr` also turns the function by a fixed random rotation about it (coupling the "
+            "coordinates). An algorithm far better on F_k than on F_ks / F_kr is helped by the "
+            "centre or by the axes, and its Table 4.2 lead does not measure its search.", "",
+            report.markdown_table(["function"] + [algorithms.label(a) if algorithms.is_known(a)
+                                                  else a for a in arms], rows), ""]
 
 
 def _flight_sentence(plan_sections: dict) -> str:
@@ -179,6 +216,7 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
     for name, text in zip(ran, sections):
         head, _, body = text.partition("\n")
         lines += [f"{head} (folder `{name}/`)", body, ""]
+    lines += centre_bias_section(out, ran)
     lines += ["## P_alpha sweep (IWOA's default)", "",
               f"Median final error over {settings.sweep_trials} trials per value of P_alpha (one "
               "compiled call: a vmap over P_alpha for every function), and the mean rank over "

@@ -1,7 +1,8 @@
 """Benchmark problems: ``names()`` and ``get(name)``.
 
 ``F1``..``F9`` are the nine functions of section 4; ``F1s``..``F6s`` their shifted variants
-(optimum moved off the centre of the box, same f*). Problems are built once and cached, so the
+(optimum moved off the centre of the box, same f*); ``F1r``..``F6r`` the shifted variants turned
+by a fixed random rotation about the optimum (the centre-bias study). Problems are built once and cached, so the
 same name always yields the same fitness function object and hence the same compiled program.
 """
 
@@ -18,17 +19,25 @@ from jiwoa.problems import functions
 from jiwoa.problems.functions import SPECS
 
 __all__ = ["names", "get", "functions", "stack", "group_by_dimension", "PAPER_FUNCTIONS",
-           "SHIFTED_FUNCTIONS", "GROUPS"]
+           "SHIFTED_FUNCTIONS", "ROTATED_FUNCTIONS", "GROUPS", "base_of"]
 
 PAPER_FUNCTIONS = tuple(SPECS)
 SHIFTED_FUNCTIONS = tuple(f"F{i}s" for i in range(1, 7))
+ROTATED_FUNCTIONS = tuple(f"F{i}r" for i in range(1, 7))
 GROUPS = {"unimodal": ("F1", "F2", "F3"), "multimodal": ("F4", "F5", "F6"),
           "composite": ("F7", "F8", "F9")}
 
 
-def names(shifted: bool = True) -> tuple[str, ...]:
-    """Problem names: the paper's nine, then (by default) the six shifted variants."""
-    return PAPER_FUNCTIONS + (SHIFTED_FUNCTIONS if shifted else ())
+def names(shifted: bool = True, rotated: bool = False) -> tuple[str, ...]:
+    """Problem names: the paper's nine, then (by default) the six shifted variants, then (with
+    ``rotated=True``) the six shifted and rotated ones."""
+    return (PAPER_FUNCTIONS + (SHIFTED_FUNCTIONS if shifted else ())
+            + (ROTATED_FUNCTIONS if rotated else ()))
+
+
+def base_of(name: str) -> str:
+    """The paper's function a variant derives from: ``F3s`` and ``F3r`` -> ``F3``."""
+    return name[:-1] if name[-1] in "sr" else name
 
 
 @functools.lru_cache(maxsize=None)
@@ -39,16 +48,21 @@ def _build(name: str) -> Problem:
                        name=name, optimum=optimum, argmin=tuple(argmin))
     base_name = name[:-1]
     fitness, num_dims, low, high, optimum, argmin = SPECS[base_name]
-    offset = functions.shift_vector(num_dims, low, high, int(base_name[1:]))
-    shifted = functions.make_shifted(fitness, offset, np.asarray(argmin))
-    return Problem(fitness=shifted, lower=np.full(num_dims, low), upper=np.full(num_dims, high),
+    index = int(base_name[1:])
+    offset = functions.shift_vector(num_dims, low, high, index)
+    if name.endswith("r"):
+        moved = functions.make_rotated(fitness, offset, np.asarray(argmin),
+                                       functions.rotation_matrix(num_dims, index))
+    else:
+        moved = functions.make_shifted(fitness, offset, np.asarray(argmin))
+    return Problem(fitness=moved, lower=np.full(num_dims, low), upper=np.full(num_dims, high),
                    name=name, optimum=optimum, argmin=tuple(float(v) for v in offset))
 
 
 def get(name: str) -> Problem:
     """The Problem ``name`` (see ``names()``); unknown names raise ValueError."""
-    if not isinstance(name, str) or name not in names():
-        raise ValueError(f"unknown problem {name!r}; accepted: {', '.join(names())}")
+    if not isinstance(name, str) or name not in names(rotated=True):
+        raise ValueError(f"unknown problem {name!r}; accepted: {', '.join(names(rotated=True))}")
     return _build(name)
 
 

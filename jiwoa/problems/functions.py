@@ -17,6 +17,13 @@ Shifted variants ``F1s``..``F6s`` move the optimum away from the centre of the b
 methods are biased toward the centre, and five of the nine optima sit at 0):
 ``f_s(x) = f(x - o + x*)`` with the same f*, where ``o`` is fixed: in every coordinate it lies
 between 30% and 80% of the half-width from the centre, with a random sign (numpy seed 20240611).
+
+Rotated variants ``F1r``..``F6r`` are the shifted ones turned by a fixed random rotation about
+their optimum: ``f_r(x) = f(Q (x - o) + x*)`` with ``Q`` orthogonal (QR of a Gaussian matrix,
+numpy seed ``ROTATION_SEED`` and the function's index, signs fixed so ``diag(R) > 0``), the same
+``o`` and f*. A rotation couples the coordinates, so neither the box centre nor the coordinate
+axes favour a method: a result that holds on F_k but not on F_kr measured the centre (or the
+axes), not the search.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["sphere", "schwefel_2_21", "rosenbrock", "rastrigin", "ackley", "griewank",
-           "shekel_foxholes", "hartmann3", "shekel5", "SPECS", "SHIFT_SEED", "shift_vector"]
+           "shekel_foxholes", "hartmann3", "shekel5", "SPECS", "SHIFT_SEED", "shift_vector",
+           "ROTATION_SEED", "rotation_matrix", "make_rotated"]
 
 
 def sphere(x):
@@ -140,3 +148,30 @@ def make_shifted(base, offset: np.ndarray, base_argmin: np.ndarray):
     shifted.__name__ = f"{base.__name__}_shifted"
     shifted.__doc__ = f"{base.__name__} with its optimum moved to a fixed off-centre point."
     return shifted
+
+
+ROTATION_SEED = 20261216
+
+
+def rotation_matrix(num_dims: int, index: int) -> np.ndarray:
+    """The fixed rotation ``Q`` of rotated function ``index`` (1..6): orthogonal, det +1 or -1,
+    from the QR factorisation of a seeded standard normal matrix (module docstring)."""
+    rng = np.random.default_rng([ROTATION_SEED, index])
+    q, r = np.linalg.qr(rng.standard_normal((num_dims, num_dims)))
+    return q * np.sign(np.diag(r))
+
+
+def make_rotated(base, offset: np.ndarray, base_argmin: np.ndarray, rotation: np.ndarray):
+    """``f(Q (x - o) + x*)``: ``base`` turned by ``Q`` about its optimum, moved to ``o``."""
+    offset = np.asarray(offset, np.float64)
+    argmin = np.asarray(base_argmin, np.float64)
+    rotation = np.asarray(rotation, np.float64)
+
+    def rotated(x):
+        y = jnp.asarray(rotation, x.dtype) @ (x - jnp.asarray(offset, x.dtype))
+        return base(y + jnp.asarray(argmin, x.dtype))
+
+    rotated.__name__ = f"{base.__name__}_rotated"
+    rotated.__doc__ = (f"{base.__name__} turned by a fixed rotation about its optimum, moved to a "
+                       "fixed off-centre point.")
+    return rotated

@@ -123,7 +123,7 @@ def shifted(f, offset, base_argmin):
     return f_s
 
 
-# name: (function, dim, low, high, f*, x*), as in the table of benchmark_constants.md.
+# name: (function, dim, low, high, f*, x*): the classic WOA test set (Mirjalili & Lewis 2016).
 TABLE = {
     "F1": (sphere, 30, -100.0, 100.0, 0.0, (0.0,) * 30),
     "F2": (schwefel_2_21, 30, -100.0, 100.0, 0.0, (0.0,) * 30),
