@@ -23,7 +23,8 @@ their optimum: ``f_r(x) = f(Q (x - o) + x*)`` with ``Q`` orthogonal (QR of a Gau
 numpy seed ``ROTATION_SEED`` and the function's index, signs fixed so ``diag(R) > 0``), the same
 ``o`` and f*. A rotation couples the coordinates, so neither the box centre nor the coordinate
 axes favour a method: a result that holds on F_k but not on F_kr measured the centre (or the
-axes), not the search.
+axes), not the search. The sphere is rotation-invariant, so F1r equals F1s (up to rounding): a
+check that the rotation changes nothing else.
 """
 
 from __future__ import annotations
