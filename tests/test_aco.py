@@ -188,3 +188,45 @@ def test_beats_uniform_random_search(name):
     state, _ = jiwoa.run_trials(mod.make(N, T), 0, problem, num_trials=10)
     ours = float(np.median(np.asarray(state.best_fitness)))
     assert ours < functions_np.random_search_median(name, N * (T + 1), 10)
+
+
+def test_ants_per_step_runs_inner_iterations_of_m_ants():
+    """ants_per_step = m: N / m archive updates of m ants per step, N evaluations per step."""
+    with jax.enable_x64(True):
+        base = jiwoa.problems.get("F4").with_dtype("float64")
+        problem = jiwoa.Problem(base.fitness, base.lower[:D], base.upper[:D], "F4-5d")
+        opt = mod.make(K, 20, ants_per_step=2)
+        params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64),
+                                        mod.SPEC.params(q=0.3, xi=0.85))
+        state = opt.init(jax.random.key(1), problem, params)
+        key = jax.random.key(7)
+        new_state, info = jax.jit(opt.step)(key, state, problem, params)
+        u, z = _draw(key, K, D, jnp.float64)
+    lo, hi = np.asarray(problem.lower), np.asarray(problem.upper)
+    archive, fit = np.asarray(state.positions), np.asarray(state.fitness)
+    best_pos, best_f = np.asarray(state.best_position), float(state.best_fitness)
+    u, z = np.asarray(u), np.asarray(z)
+    for i in range(K // 2):  # consecutive rows of the step's draws, two ants each
+        archive, fit, _, best_pos, best_f = aco_np.step(
+            archive, fit, best_pos, best_f, u[2 * i:2 * i + 2], z[2 * i:2 * i + 2], 0.3, 0.85,
+            lo, hi, functions_np.rastrigin)
+    np.testing.assert_allclose(np.asarray(new_state.positions), archive, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(new_state.fitness), fit, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(float(new_state.best_fitness), best_f, rtol=1e-12)
+    assert int(new_state.num_evals) == int(state.num_evals) + K
+    assert np.isfinite(float(info.mean_sigma))
+
+
+def test_ants_per_step_default_is_one_iteration_of_n_ants():
+    problem = jiwoa.problems.get("F8")
+    a, ta = jiwoa.run_trials(mod.make(K, 6), 4, problem, num_trials=2)
+    b, tb = jiwoa.run_trials(mod.make(K, 6, ants_per_step=K), 4, problem, num_trials=2)
+    np.testing.assert_array_equal(np.asarray(a.positions), np.asarray(b.positions))
+    np.testing.assert_array_equal(np.asarray(ta.curve), np.asarray(tb.curve))
+
+
+@pytest.mark.parametrize("m", [3, -1, 9, 2.0])
+def test_ants_per_step_validated(m):
+    with pytest.raises(ValueError, match="ants_per_step"):
+        jiwoa.run_trials(mod.make(K, 3, ants_per_step=m), 0, jiwoa.problems.get("F8"),
+                         num_trials=1)

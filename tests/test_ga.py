@@ -174,8 +174,8 @@ def _probabilities(name, params, fitness, num_dims):
     f_min, f_avg = ga_np.population_statistics(fitness)
     return ((lambda fa, fb: ga_np.adaptive_probability(min(fa, fb), f_min, f_avg, params.k1,
                                                        params.k3)),
-            (lambda f: max(ga_np.adaptive_probability(f, f_min, f_avg, params.k2, params.k4),
-                           params.pm_min)))
+            (lambda f: max(ga_np.adaptive_probability(f, f_min, f_avg, params.k2, params.k4)
+                           / num_dims, params.pm_min)))
 
 
 @pytest.mark.parametrize("name", ["ga", "iga"])
@@ -242,3 +242,12 @@ def test_num_elites_validated(num_elites):
     opt = ga.make(8, 3, num_elites=num_elites)
     with pytest.raises(ValueError, match="num_elites"):
         jiwoa.run_trials(opt, 0, _problem(), num_trials=1)
+
+
+def test_iga_mutates_about_half_a_gene_per_child():
+    """k2 = k4 = 0.5 are per-bit rates: per gene they are divided by D (iga docstring)."""
+    problem = jiwoa.problems.get("F1")  # 30-D
+    _, trace = jiwoa.run_trials(iga.make(30, 20), 0, problem, num_trials=2)
+    pm = np.asarray(trace.info.mutation_probability)
+    assert pm.max() <= 0.5 / problem.num_dims + 1e-7
+    assert pm.min() >= iga.Params().pm_min - 1e-7

@@ -1,5 +1,7 @@
 """The whale update against a NumPy transcription of the equations, with injected numbers."""
 
+import hashlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -119,6 +121,10 @@ STEP_CASES = {
     "iwoa": dict(),
     "iwoa-linear": dict(weight="linear"),
     "iwoa-fixed": dict(weight="fixed"),
+    "woa-vector": dict(coefficients="vector"),
+    "iwoa-vector": dict(coefficients="vector"),
+    "woa-mirjalili": dict(spiral="mirjalili"),
+    "iwoa-vector-mirjalili": dict(coefficients="vector", spiral="mirjalili"),
 }
 
 
@@ -142,10 +148,14 @@ def test_step_matches_numpy_transcription(case, t):
         state = state._replace(iteration=jnp.asarray(t, jnp.int32))
         key = jax.random.key(100 + t)
         new_state, info = jax.jit(opt.step)(key, state, problem, params)
+        vector = cfg.coefficients == "vector"
         draws, extra = whale.draw_whales(key, N, jnp.float64, cfg.coefficient == "random",
-                                         extra=cfg.convergence == "cosine")
+                                         extra=cfg.convergence == "cosine",
+                                         num_dims=D if vector else None)
     T = cfg.num_steps
     r1, l = np.asarray(draws.r1), np.asarray(draws.l)
+    if cfg.spiral == "mirjalili":
+        l = whale_np.mirjalili_l(t, T, (l + 1) / 2)
     p = np.where(np.asarray(draws.spiral), 0.75, 0.25)
     if cfg.convergence == "cosine":
         u, n = np.asarray(extra, np.float64) // 512 * 2.0**-23
@@ -153,11 +163,14 @@ def test_step_matches_numpy_transcription(case, t):
     else:
         a = whale_np.woa_a(t, T)
     A = 2 * a * r1 - a
-    C = 2 * np.asarray(draws.r2) if cfg.coefficient == "random" else np.full(N, whale_np.iwoa_c(t, T))
+    C = (2 * np.asarray(draws.r2) if cfg.coefficient == "random"
+         else np.full(A.shape, whale_np.iwoa_c(t, T)))
     g = whale_np.gamma(cfg.weight, t, T)
     X = np.asarray(state.positions)
     best = np.asarray(state.best_position)
-    want = whale_np.move(X, best, X[np.asarray(draws.rand_index)], A, C, l, p, g, 1.0)
+    move = whale_np.move_vector if vector else whale_np.move
+    assert A.shape == ((N, D) if vector else (N,))
+    want = move(X, best, X[np.asarray(draws.rand_index)], A, C, l, p, g, 1.0)
     want = np.clip(want, np.asarray(problem.lower), np.asarray(problem.upper))
     np.testing.assert_allclose(np.asarray(new_state.positions), want, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(float(info.convergence), a, rtol=1e-12)
@@ -192,3 +205,134 @@ def test_diagnostics_do_not_change_the_search(name):
     np.testing.assert_allclose(np.asarray(tf.curve), np.asarray(tl.curve), rtol=1e-6)
     assert isinstance(tl.info, whale.WhaleBestInfo) and isinstance(tf.info, whale.WhaleInfo)
     np.testing.assert_allclose(np.asarray(tf.info.gamma), np.asarray(tl.info.gamma))
+
+
+# ----------------------------------------------------------------------------------------------
+# The vector reading of A and C, Mirjalili's spiral parameter, and the scalar reading pinned
+
+
+@pytest.mark.parametrize("scalar_c", [False, True])
+@given(seed=st.integers(0, 2**31 - 1))
+def test_vector_move_matches_numpy_transcription(scalar_c, seed):
+    rng = np.random.default_rng(seed)
+    X, best, idx, _, _, l, p, gamma, b = _numbers(seed, "float64")
+    A = rng.uniform(-2.5, 2.5, (N, D))  # both branches within one whale
+    C = np.full((N, D), rng.uniform(0, 2)) if scalar_c else rng.uniform(0, 2, (N, D))
+    with jax.enable_x64(True):
+        got = _move_jit(*map(jnp.asarray, (X, best, idx, A, C[0, 0] if scalar_c else C, l)),
+                        jnp.asarray(p >= 0.5), gamma, b)
+    want = whale_np.move_vector(X, best, X[idx], A, C, l, p, gamma, b)
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12, atol=1e-11)
+
+
+def test_vector_move_chooses_the_branch_per_coordinate():
+    X, best, idx, _, _, l, p, gamma, b = _numbers(1, "float64")
+    p[:] = 0.1  # no spiral
+    A = np.full((N, D), 0.5)
+    A[:, 0] = 1.5  # coordinate 0 searches, the others encircle
+    C = np.full((N, D), 0.7)
+    with jax.enable_x64(True):
+        got = np.asarray(_move_jit(*map(jnp.asarray, (X, best, idx, A, C, l)),
+                                   jnp.asarray(p >= 0.5), gamma, b))
+    Xr = X[idx]
+    np.testing.assert_allclose(got[:, 0], Xr[:, 0] - gamma * 1.5 * np.abs(0.7 * Xr[:, 0] - X[:, 0]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(got[:, 1:], best[1:] - gamma * 0.5 * np.abs(0.7 * best[1:] - X[:, 1:]),
+                               rtol=1e-12)
+
+
+@pytest.mark.parametrize("with_r2,extra", [(True, False), (False, True)])
+def test_draw_whales_vector_layout(with_r2, extra):
+    """The documented layout: per-whale words first, the extra row, then N D (x2) words."""
+    P, dims = 7, 3
+    key = jax.random.key(11)
+    draws, extra_words = whale.draw_whales(key, P, jnp.float32, with_r2, extra=extra,
+                                           num_dims=dims)
+    head = P + int(extra)
+    num = P * dims * (2 if with_r2 else 1)
+    first, second = map(np.asarray, jrandom.threefry_words(key, head + -(-num // 2)))
+    words = np.concatenate([first[head:], second[head:]])
+    u = lambda w: (w >> 9).astype(np.float64) * 2.0**-23  # noqa: E731
+    np.testing.assert_array_equal(np.asarray(draws.r1), u(words[:P * dims]).reshape(P, dims))
+    if with_r2:
+        np.testing.assert_array_equal(np.asarray(draws.r2),
+                                      u(words[P * dims:2 * P * dims]).reshape(P, dims))
+    else:
+        assert draws.r2 is None
+    np.testing.assert_array_equal(np.asarray(draws.l), 2 * u(first[:P]) - 1)
+    np.testing.assert_array_equal(np.asarray(draws.spiral), (first[:P] >> 8) & 1 == 1)
+    np.testing.assert_array_equal(np.asarray(draws.rand_index),
+                                  (second[:P].astype(np.uint64) * P) >> np.uint64(32))
+    if extra:
+        np.testing.assert_array_equal(np.asarray(extra_words), [first[P], second[P]])
+
+
+def test_draw_whales_vector_distribution():
+    P, dims = 30, 10
+    keys = jax.random.split(jax.random.key(5), 200)
+    draws, _ = jax.jit(jax.vmap(lambda k: whale.draw_whales(k, P, jnp.float32, True,
+                                                            num_dims=dims)))(keys)
+    assert draws.r1.shape == (200, P, dims) and draws.r2.shape == (200, P, dims)
+    r1, r2 = np.asarray(draws.r1), np.asarray(draws.r2)
+    for u in (r1, r2):
+        assert u.min() >= 0 and u.max() < 1 and abs(u.mean() - 0.5) < 0.01
+    # independent across dimensions of a whale and between r1 and r2
+    assert abs(np.corrcoef(r1[:, :, 0].ravel(), r1[:, :, 1].ravel())[0, 1]) < 0.05
+    assert abs(np.corrcoef(r1.ravel(), r2.ravel())[0, 1]) < 0.02
+    assert abs(np.asarray(draws.spiral).mean() - 0.5) < 0.02
+
+
+@pytest.mark.parametrize("t", [0, 3, 9])
+def test_mirjalili_spiral_parameter(t):
+    u = np.array([0.0, 0.25, 0.5, 1 - 2.0**-23])
+    with jax.enable_x64(True):
+        got = np.asarray(whale.spiral_l(jnp.asarray(u), jnp.asarray(t, jnp.int32), 10,
+                                        jnp.float64))
+    np.testing.assert_allclose(got, whale_np.mirjalili_l(t, 10, u), rtol=1e-15)
+    a2 = -1 - t / 10
+    assert got[0] == 1.0 and a2 <= got.min() < a2 + 1e-6 * (1 - a2)
+
+
+@pytest.mark.parametrize("name", ["woa", "iwoa"])
+def test_whale_specs_accept_the_readings(name):
+    spec = jiwoa.algorithms.get(name)
+    cfg = spec.make(N, 5, coefficients="vector", spiral="mirjalili").config
+    assert (cfg.coefficients, cfg.spiral) == ("vector", "mirjalili")
+    assert spec.make(N, 5).config.coefficients == "scalar"
+    assert spec.make(N, 5).config.spiral == "paper"
+    with pytest.raises(ValueError, match="coefficients"):
+        spec.make(N, 5, coefficients="matrix")
+    with pytest.raises(ValueError, match="spiral"):
+        spec.make(N, 5, spiral="log")
+    if name == "woa":  # WOA pins IWOA's four switches, not the readings
+        assert spec.make(N, 5, coefficients="vector").config.coefficient == "random"
+        with pytest.raises(ValueError, match="init"):
+            spec.make(N, 5, init="tent")
+
+
+# sha256 (first 16 hex digits) of final positions + curves, float64, 3 trials x 15 steps, N = 8,
+# seed 7, computed with the code before the ``coefficients`` and ``spiral`` fields existed:
+# the defaults ("scalar", "paper") must stay draw for draw identical.
+_PINNED = {("woa", "F1"): "74a82fc32d793dc5", ("woa", "F8"): "9be29138c3b5902a",
+           ("iwoa", "F1"): "af257b93b9bcbc2a", ("iwoa", "F8"): "48891340d014a9ea"}
+
+
+@pytest.mark.parametrize("name,fn", sorted(_PINNED))
+def test_scalar_reading_is_bit_identical_to_before(name, fn):
+    spec = jiwoa.algorithms.get(name)
+    with jax.enable_x64(True):
+        for opt in (spec.make(8, 15), spec.make(8, 15, coefficients="scalar", spiral="paper")):
+            s, tr = jiwoa.run_trials(opt, 7, jiwoa.problems.get(fn), num_trials=3,
+                                     dtype="float64")
+            digest = hashlib.sha256(np.asarray(s.positions, np.float64).tobytes()
+                                    + np.asarray(tr.curve, np.float64).tobytes()).hexdigest()
+            assert digest[:16] == _PINNED[name, fn]
+
+
+@pytest.mark.parametrize("name", ["woa", "iwoa"])
+def test_vector_reading_runs_and_counts_evaluations(name):
+    opt = jiwoa.algorithms.get(name).make(N, 10, coefficients="vector")
+    state, trace = jiwoa.run_trials(opt, 3, jiwoa.problems.get("F1"), num_trials=2)
+    assert int(state.num_evals[0]) == N * 11
+    assert np.all(np.isfinite(np.asarray(trace.curve)))
+    assert np.all(np.diff(np.asarray(trace.curve), axis=1) <= 0)

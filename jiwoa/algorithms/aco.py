@@ -20,10 +20,24 @@ member as its guide and sampling every coordinate from a Gaussian centred on the
 
 Settings fixed here:
 
-* k = m = N (``population_size``): the archive is the population and N ants are sent out per
-  step, so a step evaluates exactly N solutions; init evaluates the N uniform points that
-  become the first archive. Total: N (T + 1) evaluations. (Socha & Dorigo use k = 50 and m = 2;
-  k = m = N gives every algorithm of the comparison the same budget per step.)
+* k = N (``population_size``): the archive is the population; init evaluates the N uniform
+  points that become the first archive, and every step evaluates exactly N new solutions.
+  Total: N (T + 1) evaluations, as for every algorithm of the comparison. By default
+  (``ants_per_step=0``) the N solutions of a step are m = N ants of one iteration. Socha &
+  Dorigo use k = 50 and m = 2 ants per iteration (the archive is updated after every 2
+  solutions); ``ants_per_step=2`` gives that at the same budget: one step is N / 2
+  iterations of 2 ants (a ``lax.scan`` inside the step), each sampling from the archive
+  left by the previous one. Implemented inside the step rather than as N/2 times more
+  steps so that ``num_steps``, ``num_evals`` per step and the curves keep their meaning
+  across algorithms. The random numbers are the same block as for m = N (N guide uniforms
+  and N x D normals per step), split into N / m consecutive rows of m ants.
+  Measured (20 trials x 500 steps, N = 30, q = 0.1, xi = 0.85, float64, seed 0; median
+  final error f - f*), m = N = 30 / m = 2: F1 (sphere, 30-D) 5.2e-9 / 9.9e-15, F6
+  (Griewank, 30-D) 2.8e-8 / 7.4e-3, F9 (Shekel-10, 4-D) 7.47 / 5.10; run time about 2x for
+  m = 2 (30 sequential archive updates of 2 points per step instead of one of 30). Neither
+  is better everywhere: m = 2 updates the archive greedily after every pair, which helps the
+  unimodal F1 and F9 but converges prematurely on the multimodal F6. The default stays
+  m = N, the setting the other parameters (q = 0.1, see Params) were chosen for.
 * Each ant picks its own guide (Socha & Dorigo's ants pick a guide per solution, which is the
   same thing) and all N ants of a step sample from the same archive, synchronously.
 * Coordinates are sampled independently, in the original axes (Socha & Dorigo also describe a
@@ -53,14 +67,25 @@ from jiwoa.ops.random import materialize, threefry_words, uniform_from_bits
 
 __all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC",
            "make", "rank_weights", "guide_probabilities", "select_guides", "sample_solutions",
-           "update_archive", "stable_ranks"]
+           "update_archive", "stable_ranks", "ants_per_iteration"]
 
 
 class Config(NamedTuple):
-    """Static settings: archive size k = number of ants m = ``population_size``."""
+    """Static settings.
+
+    Attributes:
+      population_size: archive size k = N; also the evaluations per step.
+      num_steps: number of steps T.
+      ants_per_step: ants m of one ACO_R iteration (archive update). 0 (default) means
+        m = N, one iteration per step. Any m dividing N runs N / m iterations of m ants
+        within one step (m = 2 is Socha & Dorigo's setting): every step still evaluates N
+        solutions, so runs of the same ``num_steps`` have the same budget and their curves
+        line up with the other algorithms' (see the module docstring).
+    """
 
     population_size: int = 30
     num_steps: int = 500
+    ants_per_step: int = 0
 
 
 class Params(NamedTuple):
@@ -247,6 +272,7 @@ def _draw(key: jax.Array, num_ants: int, num_dims: int, dtype) -> tuple[jax.Arra
 
 def init(config: Config, key, problem, params) -> State:
     """The archive: the N uniform initial points (evaluated: N evaluations)."""
+    ants_per_iteration(config)  # a bad ants_per_step is reported before anything compiles
     positions = pop_ops.uniform_population(key, config.population_size, problem.lower,
                                            problem.upper)
     fitness = problem.evaluate(positions)
@@ -257,20 +283,55 @@ def init(config: Config, key, problem, params) -> State:
                  iteration=jnp.asarray(0, jnp.int32))
 
 
+def ants_per_iteration(config: Config) -> int:
+    """The m of ``config`` (0 means N); a ValueError unless 1 <= m <= N and m divides N."""
+    n, m = config.population_size, config.ants_per_step
+    if not isinstance(m, int) or isinstance(m, bool) or m < 0:
+        raise ValueError(f"ants_per_step must be an int >= 0 (0: population_size); got {m!r}")
+    m = m or n
+    if m > n or n % m:
+        raise ValueError(f"ants_per_step must divide population_size = {n} (1 <= m <= {n}); "
+                         f"got {config.ants_per_step}")
+    return m
+
+
+def _iteration(archive, fitness, best_position, best_fitness, u, z, problem, params):
+    """One ACO_R iteration: m ants (``u [m]``, ``z [m, D]``) sample, the archive keeps the best k."""
+    k = archive.shape[0]
+    dtype = archive.dtype
+    lower, upper = problem.lower, problem.upper
+    # rank the archive (it is sorted already after the first step; init keeps the drawn order)
+    order = _order(stable_ranks(fitness), k)
+    ranks = select_guides(guide_probabilities(k, params.q, dtype), u)
+    new, sigma = sample_solutions(archive, order[ranks], z, params.xi, lower, upper)
+    new_fitness = problem.evaluate(new)
+    best_position, best_fitness = pop_ops.update_best(new, new_fitness, best_position,
+                                                      best_fitness)
+    archive, fitness = update_archive(archive, fitness, new, new_fitness)
+    return archive, fitness, best_position, best_fitness, new_fitness, sigma
+
+
 def step(config: Config, key, state: State, problem, params):
-    """N ants sample N new solutions (N evaluations); the archive keeps the best N."""
+    """N ants sample N new solutions (N evaluations), in N / m archive updates of m ants."""
     k = config.population_size
+    m = ants_per_iteration(config)
     dtype = state.positions.dtype
     lower, upper = problem.lower, problem.upper
     u, z = _draw(key, k, problem.num_dims, dtype)
-    # rank the archive (it is sorted already after the first step; init keeps the drawn order)
-    order = _order(stable_ranks(state.fitness), k)
-    ranks = select_guides(guide_probabilities(k, params.q, dtype), u)
-    new, sigma = sample_solutions(state.positions, order[ranks], z, params.xi, lower, upper)
-    new_fitness = problem.evaluate(new)
-    best_position, best_fitness = pop_ops.update_best(new, new_fitness, state.best_position,
-                                                      state.best_fitness)
-    archive, fitness = update_archive(state.positions, state.fitness, new, new_fitness)
+    if m == k:
+        archive, fitness, best_position, best_fitness, new_fitness, sigma = _iteration(
+            state.positions, state.fitness, state.best_position, state.best_fitness, u, z,
+            problem, params)
+    else:
+        def body(carry, uz):
+            *out, new_f, sig = _iteration(*carry, *uz, problem, params)
+            return tuple(out), (new_f, sig)
+
+        carry = (state.positions, state.fitness, state.best_position, state.best_fitness)
+        rows = (u.reshape(k // m, m), z.reshape(k // m, m, problem.num_dims))
+        (archive, fitness, best_position, best_fitness), (new_fitness, sigma) = jax.lax.scan(
+            body, carry, rows)
+        new_fitness, sigma = new_fitness.reshape(k), sigma.reshape(k, problem.num_dims)
     finite = jnp.isfinite(new_fitness)
     mean_fitness = (jnp.sum(jnp.where(finite, new_fitness, 0), dtype=dtype)
                     / jnp.maximum(jnp.sum(finite), 1).astype(dtype))
@@ -292,5 +353,10 @@ SPEC = AlgorithmSpec(
     choices={},
     ranges={"q": Range(0.0, low_open=True), "xi": Range(0.0, low_open=True)},
     description="ACO_R, ant colony optimisation for continuous domains (Socha & Dorigo 2008)",
+    defaults=("xi = 0.85 (Socha & Dorigo 2008); m = N ants per step (theirs: 2; "
+              "`ants_per_step`)."),
+    tuned={"q": "0.1 (Socha & Dorigo: 1e-4, which collapses with k = 30) from q in 1e-4, "
+                "0.05, 0.1, 0.2 on F1, F4-F7 (20 trials x 500 steps; the parameter's "
+                "docstring)"},
 )
 make = SPEC.make

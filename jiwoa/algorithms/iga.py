@@ -18,8 +18,18 @@ with f' = min(f_parent1, f_parent2) (the better parent), f_min the best and f_av
 objective value of the current population: the best solutions are disrupted least, below-average
 ones always get k3 / k4. Readings fixed here:
 
-* k1 = k3 = 1.0, k2 = k4 = 0.5 are the paper's values (Params). They are per-gene mutation
-  probabilities here, as they were per-bit probabilities in the paper's binary GA.
+* k1 = k3 = 1.0, k2 = k4 = 0.5 are the paper's values (Params). In the paper they are
+  per-bit mutation rates of a binary GA whose chromosome has many bits per variable; taken
+  as a per-gene probability of polynomial mutation they would mutate about half the genes
+  of every child (a random restart of half the coordinates, where GA mutates one gene per
+  child, Deb's pm = 1/D). The per-gene probability is therefore scaled by 1/D::
+
+      pm = max(pm_SP / D, pm_min)
+
+  with pm_SP the Srinivas & Patnaik value below (k2 ... or k4) and D the number of
+  variables: k4 = 0.5 becomes half a mutated gene per below-average child, k2 scales the
+  better ones down towards zero, the same expected number of mutated genes per child as
+  GA's ``mutations_per_individual`` times k (0.5 of GA's 1 at most).
 * f is the fitness of a child's parent (child j of a pair inherits from parent j): a child's own
   fitness is unknown before it is evaluated, and evaluating twice would break the budget.
 * f_avg is the mean of the finite objective values (a +inf from a NaN fitness would make it
@@ -28,10 +38,12 @@ ones always get k3 / k4. Readings fixed here:
   all values equal), the ratio is taken as 1, i.e. every solution counts as average and gets
   pc = k1, pm = k2, instead of 0 / 0 (and instead of freezing the population with pc = pm = 0).
 * pm_min = 0.005: the paper gives every solution a default mutation rate of 0.005 so that the
-  best ones (pc = pm = 0) do not stagnate; here it is a floor, pm = max(pm, pm_min). Without
-  it the population freezes within about 100 generations: selection fills it with copies of
-  the best, whose pc and pm are exactly 0 (measured median final best over 10 trials x 200
-  generations, population 30: F1 21457 without the floor, 236 with it; F7 5.80 vs 1.50).
+  best ones (pc = pm = 0) do not stagnate; here it is a per-gene floor applied after the 1/D
+  scaling, pm = max(pm_SP / D, pm_min) (not scaled itself: 0.005 is the paper's per-bit
+  default). Without it the population freezes within about 100 generations: selection
+  fills it with copies of the best, whose pc and pm are exactly 0 (measured, before the 1/D
+  scaling, median final best over 10 trials x 200 generations, population 30: F1 21457
+  without the floor, 236 with it; F7 5.80 vs 1.50).
 * The paper's elitism is implicit (pc = pm = 0 for the best); here the GA's explicit elitism
   (``num_elites`` best parents replace worse children) is kept as well.
 
@@ -62,8 +74,8 @@ class Params(NamedTuple):
     Attributes:
       k1, k3: crossover probability of an average pair / of a below-average pair, in [0, 1]
         (1.0 and 1.0 in Srinivas & Patnaik 1994).
-      k2, k4: per-gene mutation probability of an average / below-average individual, in
-        [0, 1] (0.5 and 0.5 in the paper).
+      k2, k4: mutation rate of an average / below-average individual, in [0, 1] (0.5 and
+        0.5 in the paper); the per-gene probability is this divided by D (module docstring).
       eta_c, eta_m: SBX and polynomial-mutation distribution indices, >= 0 (20 as for GA).
       pm_min: the default per-gene mutation rate every solution gets at least, in [0, 1]
         (0.005, Srinivas & Patnaik 1994; see the module docstring).
@@ -111,7 +123,8 @@ def step(config: Config, key, state: State, problem, params: Params):
 
     def mutation_probability(parent_fitness):  # [M] -> [M]
         pm = adaptive_probability(parent_fitness, f_min, f_avg, params.k2, params.k4)
-        return jnp.maximum(pm, params.pm_min)
+        # per-bit rate -> per-gene probability: / D (module docstring), then the floor
+        return jnp.maximum(pm / problem.num_dims, params.pm_min)
 
     return genetic_step(config, key, state, problem, params, crossover_probability,
                         mutation_probability)
@@ -128,5 +141,7 @@ SPEC = AlgorithmSpec(
     ranges={**{k: Range(0.0, 1.0) for k in ("k1", "k2", "k3", "k4")},
             "eta_c": Range(0.0), "eta_m": Range(0.0), "pm_min": Range(0.0, 1.0)},
     description="GA with Srinivas & Patnaik (1994) adaptive crossover / mutation probabilities",
+    defaults=("k1 = k3 = 1, k2 = k4 = 0.5 (per gene: / D), pm_min = 0.005 (Srinivas & Patnaik "
+              "1994); eta_c = eta_m = 20 as GA."),
 )
 make = SPEC.make

@@ -12,6 +12,11 @@ Four changes to WOA, each a config switch so that any one can be ablated:
 
 With ``init="uniform", coefficient="random", convergence="linear", weight="fixed"`` it is WOA,
 draw for draw.
+
+``coefficients="vector"`` draws r1 per whale and dimension (A is [N, D]); IWOA's C(t) is
+deterministic and the same for every coordinate, so for IWOA the vector reading changes A
+only. ``spiral="mirjalili"`` takes l from Mirjalili's code instead of U(-1, 1). Both are
+documented in ``jiwoa.ops.whale.WhaleConfig``.
 """
 
 from jiwoa.algorithms._spec import AlgorithmSpec, Range
@@ -37,5 +42,9 @@ SPEC = AlgorithmSpec(
     choices=CONFIG_CHOICES,
     ranges={"b": Range(), "p_alpha": Range(0.0, 1.0)},
     description="improved whale optimisation algorithm (section 3)",
+    defaults=("b = 1 (the paper); the paper gives no P_alpha."),
+    tuned={"p_alpha": "0.7, the best mean rank of median final error over F1-F9 in a sweep "
+                      "of 0, 0.1, ..., 1 (30 trials x 500 steps, float64; `jiwoa reproduce` "
+                      "repeats the sweep)"},
 )
 make = SPEC.make

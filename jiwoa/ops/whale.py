@@ -28,6 +28,7 @@ __all__ = [
     "WhaleDraws",
     "whale_move",
     "draw_whales",
+    "spiral_l",
     "whale_init",
     "whale_step",
 ]
@@ -54,6 +55,39 @@ class WhaleConfig(NamedTuple):
         exploration / exploitation moves (EDBI, Table 4.1) in every step's info. Two extra
         passes over the population, about a third of a step's time on a CPU; with False the
         info is a :class:`WhaleBestInfo` (best-so-far, mean fitness, a, gamma).
+      coefficients: how the paper's "coefficient vectors" A and C are read (section 2.1):
+
+        * "scalar" (default): one r1 and one r2 per whale, as in Mirjalili's reference code,
+          so A = 2 a r1 - a and C = 2 r2 are per-whale scalars and the |A| >= 1 test picks
+          exploration or encircling for the whole whale. Every move is then X* (or X_rand)
+          plus a multiple of the one vector |C X* - X|, whose coordinates are all >= 0:
+          one number scales every coordinate's step, which pulls towards the origin.
+          ``python benchmarks/coefficients.py`` (50 trials x 500 steps, N = 30, float64)
+          measures it: scalar WOA / IWOA reach 1e-84 / 6e-67 on F1 and exactly 0 on F4 and
+          F6 (the paper's Table 4.2 IWOA: 0, 1e-72, 1e-10), but 4e4 / 5e4 on the shifted F1s
+          and 4e2 / 6e2 on F6s. The vector reading gets 3e-22 / 8e-18 on F1 and about 150
+          on F4, but 14 / 2.8 on F1s and 1.1 / 1.0 on F6s. The default stays "scalar": it
+          reproduces Table 4.2 (IWOA solves 5 of F1-F6 as in the paper; vector: 2).
+        * "vector": r1 and r2 drawn per whale AND per dimension, so A and C are [N, D] and the
+          products of equations 2.1-2.2 are elementwise, as the paper's notation
+          (A . D, C . X*) reads. For IWOA the C of section 3.2 is the deterministic C(t),
+          the same for every coordinate, so there the vector reading changes A only.
+          The branch test is per dimension: coordinate d follows the search rule (2.1,
+          towards X_rand) where |A_d| >= 1 and the encircling rule (2.2, towards X*) where
+          |A_d| < 1. Reason: 2.1 and 2.2 are elementwise equations, so the coordinate-wise
+          test is the one that applies each equation where its coefficient says so; it keeps
+          the exploration share of the a-schedule of the scalar reading (a coordinate
+          explores with probability 1 - 1/a for a > 1, never once a < 1, the paper's "|A| < 1
+          forces exploitation"). A norm test would not: ||A|| of D uniform coordinates in
+          [-a, a] is about a sqrt(D / 3) (3.2 a for D = 30), so whales would keep exploring
+          far into the a < 1 half of the run. The spiral coin p and l stay one per whale.
+          For EDBI (``diagnostics``) a non-spiral whale counts as exploring when at least
+          half of its coordinates follow the search rule.
+      spiral: the spiral parameter l of the bubble-net move (section 2.3): "paper" (default)
+        draws l ~ U(-1, 1) as the paper states; "mirjalili" follows Mirjalili's reference
+        code, l = (a2 - 1) r + 1 with r ~ U(0, 1) and a2 = -1 - t/T falling linearly from -1
+        to -2 over the run (so l in (a2, 1]: later spirals get e^{b l} < e^{-1}, tighter
+        around X*).
     """
 
     population_size: int = 30
@@ -63,6 +97,8 @@ class WhaleConfig(NamedTuple):
     convergence: str = "cosine"
     weight: str = "adaptive"
     diagnostics: bool = True
+    coefficients: str = "scalar"
+    spiral: str = "paper"
 
 
 CONFIG_CHOICES = {
@@ -71,6 +107,8 @@ CONFIG_CHOICES = {
     "convergence": ("linear", "cosine"),
     "weight": schedules.WEIGHT_STRATEGIES,
     "diagnostics": (True, False),
+    "coefficients": ("scalar", "vector"),
+    "spiral": ("paper", "mirjalili"),
 }
 
 
@@ -121,17 +159,19 @@ class WhaleBestInfo(NamedTuple):
 
 
 class WhaleDraws(NamedTuple):
-    """The random numbers of one step, one entry per whale."""
+    """The random numbers of one step, one entry per whale (r1, r2: [N, D] when drawn per
+    dimension, ``coefficients="vector"``)."""
 
     r1: jax.Array  # U(0,1) for A = 2 a r1 - a (used by non-spiral whales)
     r2: jax.Array | None  # U(0,1) for C = 2 r2 (WOA only)
-    l: jax.Array  # U(-1,1) for the spiral (used by spiral whales)
+    l: jax.Array  # U(-1,1) for the spiral (used by spiral whales); l = 2 u - 1
     spiral: jax.Array  # bool: p >= 0.5, probability 1/2
     rand_index: jax.Array  # int32 in [0, N): X_rand for search moves
 
 
 def draw_whales(key: jax.Array, population_size: int, dtype, with_r2: bool,
-                extra: bool = False) -> tuple[WhaleDraws, jax.Array | None]:
+                extra: bool = False,
+                num_dims: int | None = None) -> tuple[WhaleDraws, jax.Array | None]:
     """All per-whale random numbers of a step from 2 threefry words per whale (one hash).
 
     The words come from :func:`jiwoa.ops.random.threefry_words` (both halves of one
@@ -146,7 +186,15 @@ def draw_whales(key: jax.Array, population_size: int, dtype, with_r2: bool,
 
     With ``extra`` one more row of words is drawn in the same call and returned as the second
     result (IWOA's per-step draws u and n of section 3.3); otherwise the second result is None.
+
+    With ``num_dims`` (the vector reading, ``coefficients="vector"``) r1 and r2 are [N, D]:
+    the per-whale words are laid out as without ``with_r2`` (word 0: l and the coin, word 1:
+    the 32-bit X_rand index), the extra row follows, and then ceil(N D / 2) more hashes
+    (N D with r2) give one word per coefficient: words 0 .. N D - 1 of the concatenated
+    halves are r1 in row-major [N, D] order, the next N D are r2. One threefry call as before.
     """
+    if num_dims is not None:
+        return _draw_whales_vector(key, population_size, num_dims, dtype, with_r2, extra)
     third = with_r2 and population_size > _SHARED_INDEX_MAX_POPULATION
     num_pairs = population_size + int(extra) + (population_size if third else 0)
     first, second = threefry_words(key, num_pairs)
@@ -169,6 +217,24 @@ def draw_whales(key: jax.Array, population_size: int, dtype, with_r2: bool,
     return draws, extra_words
 
 
+def _draw_whales_vector(key, population_size, num_dims, dtype, with_r2, extra):
+    """``draw_whales`` with per-dimension r1 (and r2): the layout of its docstring."""
+    n = population_size
+    per_coefficient = n * num_dims
+    num_coefficients = per_coefficient * (2 if with_r2 else 1)
+    head = n + int(extra)
+    first, second = threefry_words(key, head + -(-num_coefficients // 2))
+    w0, w1 = first[:n], second[:n]
+    extra_words = jnp.stack([first[n], second[n]]) if extra else None
+    words = jnp.concatenate([first[head:], second[head:]])
+    r1 = uniform_from_bits(words[:per_coefficient], dtype).reshape(n, num_dims)
+    r2 = (uniform_from_bits(words[per_coefficient:2 * per_coefficient], dtype)
+          .reshape(n, num_dims) if with_r2 else None)
+    draws = WhaleDraws(r1=r1, r2=r2, l=2.0 * uniform_from_bits(w0, dtype) - 1.0,
+                       spiral=bit(w0, 8), rand_index=index_from_bits(w1, 32, n))
+    return draws, extra_words
+
+
 def whale_move(positions, best_position, rand_index, A, C, l, spiral, gamma, b):
     """The synchronous whale update (sections 2.1-2.3; with gamma, section 3.4).
 
@@ -184,12 +250,20 @@ def whale_move(positions, best_position, rand_index, A, C, l, spiral, gamma, b):
     move from the positions of step t (the MATLAB code moves them one by one: a documented
     deviation). WOA is ``gamma = 1``. Clipping to the box is the caller's.
 
+    With A of shape [N, D] (the vector reading, ``coefficients="vector"``) the products are
+    elementwise and the branch is chosen per coordinate: coordinate d of a non-spiral whale
+    uses X*_d where |A_id| < 1 and X_rand,d where |A_id| >= 1 (see :class:`WhaleConfig`).
+
     Args:
       positions: [N, D]; best_position: [D]; rand_index: int [N];
-      A, C, l: [N] (C may be a scalar); spiral: bool [N]; gamma, b: scalars.
+      A, C, l: [N] (C may be a scalar); or A [N, D] with C [N, D] or a scalar;
+      spiral: bool [N]; gamma, b: scalars.
     Returns:
       new positions [N, D] (unclipped).
     """
+    if A.ndim == 2:
+        return _whale_move_vector(positions, best_position, rand_index, A, C, l, spiral, gamma,
+                                  b)
     num_whales = positions.shape[0]
     use_best = spiral | (jnp.abs(A) < 1)
     # row num_whales of the extended population is X*: one gather picks every target
@@ -201,6 +275,24 @@ def whale_move(positions, best_position, rand_index, A, C, l, spiral, gamma, b):
     target_index, k, c = materialize((target_index, k, c))
     target = jnp.concatenate([positions, best_position[None, :]], axis=0)[target_index]
     return target + k[:, None] * jnp.abs(c[:, None] * target - positions)
+
+
+def _whale_move_vector(positions, best_position, rand_index, A, C, l, spiral, gamma, b):
+    """``whale_move`` with per-coordinate A [N, D] (and C [N, D] or scalar)."""
+    rand_index, l, spiral = materialize((rand_index, l, spiral))
+    spiral = spiral[:, None]
+    use_best = spiral | (jnp.abs(A) < 1)  # [N, D]: the branch per coordinate
+    target = jnp.where(use_best, best_position[None, :], positions[rand_index])
+    spiral_k = gamma * jnp.exp(b * l) * jnp.cos(2.0 * jnp.pi * l)  # [N]
+    k = jnp.where(spiral, spiral_k[:, None], -gamma * A)
+    c = jnp.where(spiral, jnp.ones((), A.dtype), C)
+    return target + k * jnp.abs(c * target - positions)
+
+
+def spiral_l(u, t, T, dtype):
+    """Mirjalili's spiral parameter ``l = (a2 - 1) u + 1``, ``a2 = -1 - t / T``, u ~ U(0, 1)."""
+    a2 = (-1.0 - jnp.asarray(t, dtype) / T).astype(dtype)
+    return (a2 - 1.0) * u + 1.0
 
 
 def whale_init(config: WhaleConfig, key, problem, params) -> WhaleState:
@@ -230,8 +322,10 @@ def whale_step(config: WhaleConfig, key, state: WhaleState, problem, params):
     dtype = state.positions.dtype
     lower, upper = problem.lower, problem.upper
     cosine = config.convergence == "cosine"
+    vector = config.coefficients == "vector"
     draws, extra_words = draw_whales(key, N, dtype, with_r2=config.coefficient == "random",
-                                     extra=cosine)
+                                     extra=cosine,
+                                     num_dims=problem.num_dims if vector else None)
     if cosine:
         # section 3.3: one (u, n) pair per step, from the extra row of words
         u, n = uniform_from_bits(extra_words, dtype)
@@ -244,8 +338,13 @@ def whale_step(config: WhaleConfig, key, state: WhaleState, problem, params):
     else:
         C = schedules.iwoa_c(t, T).astype(dtype)  # section 3.2
     gamma = schedules.gamma(config.weight, t, T).astype(dtype)  # section 3.4
+    if config.spiral == "mirjalili":
+        # u recovered exactly: l = 2u - 1 with u a multiple of 2**-23 (ops/random.py)
+        l = spiral_l(0.5 * (draws.l + 1.0), t, T, dtype)
+    else:
+        l = draws.l  # section 2.3: l ~ U(-1, 1)
 
-    moved = whale_move(state.positions, state.best_position, draws.rand_index, A, C, draws.l,
+    moved = whale_move(state.positions, state.best_position, draws.rand_index, A, C, l,
                        draws.spiral, gamma, params.b)
     positions = pop_ops.clip_to_box(moved, lower, upper)
     fitness = problem.evaluate(positions)
@@ -254,7 +353,10 @@ def whale_step(config: WhaleConfig, key, state: WhaleState, problem, params):
     finite = jnp.isfinite(fitness)
     mean_fitness = jnp.sum(jnp.where(finite, fitness, 0)) / jnp.maximum(jnp.sum(finite), 1)
     if config.diagnostics:
-        explore = ~draws.spiral & (jnp.abs(A) >= 1)  # search-for-prey moves (4.1, EDBI)
+        search = jnp.abs(A) >= 1
+        if vector:  # a whale explores when at least half its coordinates search
+            search = 2 * jnp.sum(search, axis=1) >= problem.num_dims
+        explore = ~draws.spiral & search  # search-for-prey moves (4.1, EDBI)
         info = WhaleInfo(
             best_fitness=best_fitness,
             mean_fitness=mean_fitness,

@@ -46,3 +46,28 @@ def move(X, best, X_rand, A, C, l, p, gamma_, b):
             D1 = np.abs(C[i] * X_rand[i] - X[i])
             out[i] = X_rand[i] - gamma_ * A[i] * D1
     return out
+
+
+def mirjalili_l(t, T, u):
+    """Mirjalili's reference code: a2 = -1 + t (-1 / T), l = (a2 - 1) rand + 1."""
+    a2 = -1.0 + t * (-1.0 / T)
+    return (a2 - 1.0) * u + 1.0
+
+
+def move_vector(X, best, X_rand, A, C, l, p, gamma_, b):
+    """The vector reading: A, C: [N, D] (the paper's coefficient vectors); l, p: [N].
+
+    One coordinate at a time: a non-spiral whale's coordinate d encircles X* (2.2) where
+    |A[i, d]| < 1 and searches around X_rand (2.1) where |A[i, d]| >= 1.
+    """
+    out = np.empty_like(X)
+    for i in range(X.shape[0]):
+        for d in range(X.shape[1]):
+            if p[i] >= 0.5:  # bubble-net spiral, 2.3 / 3.4 (l and p per whale)
+                D3 = abs(best[d] - X[i, d])
+                out[i, d] = gamma_ * D3 * math.exp(b * l[i]) * math.cos(2 * math.pi * l[i]) + best[d]
+            elif abs(A[i, d]) < 1:  # encircling prey, 2.2 / 3.4
+                out[i, d] = best[d] - gamma_ * A[i, d] * abs(C[i, d] * best[d] - X[i, d])
+            else:  # searching for prey, 2.1 / 3.4
+                out[i, d] = X_rand[i, d] - gamma_ * A[i, d] * abs(C[i, d] * X_rand[i, d] - X[i, d])
+    return out
