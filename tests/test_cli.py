@@ -20,7 +20,7 @@ def test_reproduce_quick_subset_writes_a_real_report(tmp_path):
     assert "#### F8" in text and "#### F1s" in text and "Table 4.1: inertia-weight" in text
     assert "](table42/convergence.png)" in text
     data = json.loads((out / "results.json").read_text())
-    assert set(data["experiments"]) == {"table42", "table41", "shifted"}
+    assert set(data["experiments"]) == {"table42", "table41", "shifted", "coefficients"}
     sub = json.loads((out / "table42" / "results.json").read_text())
     assert sub["config"]["num_trials"] == 6 and sub["config"]["dtype"] == "float64"
     cells = {(c["arm"], c["problem"]) for c in sub["cells"]}

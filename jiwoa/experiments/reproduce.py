@@ -8,6 +8,8 @@ and writes one ``REPORT.md`` that holds every section:
 2. ``table41``: Table 4.1, IWOA's fixed / linear / adaptive inertia weights;
 3. ``shifted``: the seven algorithms on F1s-F6s (optimum moved off the centre) and F1r-F6r
    (the same, rotated), then the centre-bias table beside Table 4.2's F1-F6;
+3b. ``coefficients``: WOA and IWOA under both readings of the coefficient vectors A and C on
+   all of those functions, and which reading reproduces Table 4.2;
 4. the P_alpha sweep (vmap over P_alpha, every function in one call);
 5. the four path-planning studies of ``configs/plan_*.toml`` (section 6), with ``jiwoa plan``'s
    runner, each into a folder of its own.
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 import time
 from pathlib import Path
@@ -36,7 +39,7 @@ from jiwoa.experiments.study import Arm, sweep_params
 __all__ = ["Settings", "reproduce", "CONFIG_DIR", "EXPERIMENTS"]
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
-EXPERIMENTS = ("table42", "table41", "shifted")
+EXPERIMENTS = ("table42", "table41", "shifted", "coefficients")
 PLANS = ("plan_2d", "plan_3d", "plan_terrain", "plan_warehouse")
 SWEEP_VALUES = tuple(np.round(np.linspace(0.0, 1.0, 11), 2))
 
@@ -73,6 +76,15 @@ def _configure(name: str, settings: Settings) -> ExperimentConfig | None:
     changes = {k: getattr(settings, k) for k in ("num_trials", "num_steps", "seed", "dtype")
                if getattr(settings, k) is not None}
     changes["compile"] = settings.compile
+    if name == "coefficients":
+        def keep(f):
+            if f in problems.PAPER_FUNCTIONS:
+                return settings.functions is None or f in settings.functions
+            return settings.shifted is None or f[:-1] + "s" in settings.shifted
+        kept = tuple(f for f in config.functions if keep(f))
+        if not kept:
+            return None
+        return dataclasses.replace(config, functions=kept, **changes)
     subset = settings.shifted if name == "shifted" else settings.functions
     if subset is not None:
         # a rotated variant comes with its shifted one (F1s selects F1s and F1r)
@@ -148,6 +160,70 @@ def centre_bias_section(out: Path, ran: dict) -> list[str]:
                                                   else a for a in arms], rows), ""]
 
 
+def _closeness(value: float, paper: float, optimum: float) -> float:
+    """How far a median final value lies from the paper's mean, in decades of the error
+    f - f* (both floored at 1e-30, so "solved" values compare as equal)."""
+    a, b = max(abs(value - optimum), 1e-30), max(abs(paper - optimum), 1e-30)
+    return abs(math.log10(a) - math.log10(b))
+
+
+def coefficient_section(out: Path, ran: dict) -> list[str]:
+    """The two coefficient readings side by side: medians on F1-F9 beside the paper's Table
+    4.2 means, the medians off centre, and the verdict computed from them."""
+    path = out / "coefficients" / "results.json"
+    if "coefficients" not in ran or not path.exists():
+        return []
+    cells = json.loads(path.read_text(encoding="utf-8"))["cells"]
+    med = {(c["arm"], c["problem"]): c["summary"]["median"] for c in cells}
+    problems_run = list(dict.fromkeys(c["problem"] for c in cells))
+    paper = report.load_paper_tables()["table_4_2_algorithms"]
+    lines = ["## Coefficient readings: scalar (per whale) or vector (per whale and dimension)", "",
+             "Median final value of WOA and IWOA under both readings of the paper's "
+             "'coefficient vectors' A and C (section 2.1; folder `coefficients/`), beside the "
+             "paper's Table 4.2 mean. `closer` = the reading whose median lies fewer decades "
+             "of error from the paper's (errors floored at 1e-30).", ""]
+    rows, closer = [], {"WOA": {"scalar": 0, "vector": 0}, "IWOA": {"scalar": 0, "vector": 0}}
+    off = {k: [] for k in ("woa-scalar", "woa-vector", "iwoa-scalar", "iwoa-vector")}
+    for f in problems_run:
+        row = [f]
+        f_star = problems.get(f).optimum
+        for algo in ("WOA", "IWOA"):
+            sc, ve = med.get((f"{algo.lower()}-scalar", f)), med.get((f"{algo.lower()}-vector", f))
+            pv = paper.get(f, {}).get(algo, {}).get("mean")
+            verdict = "-"
+            if pv is not None and sc is not None and ve is not None:
+                ds, dv = _closeness(sc, pv, f_star), _closeness(ve, pv, f_star)
+                verdict = "scalar" if ds < dv else "vector" if dv < ds else "tie"
+                if verdict != "tie":
+                    closer[algo][verdict] += 1
+            row += [report.fmt(sc), report.fmt(ve), report.fmt(pv), verdict]
+        if f not in problems.PAPER_FUNCTIONS:
+            for k in off:
+                if (k, f) in med:
+                    off[k].append(max(med[(k, f)] - f_star, 1e-300))
+        rows.append(row)
+    lines += [report.markdown_table(
+        ["function", "WOA scalar", "WOA vector", "paper WOA", "closer",
+         "IWOA scalar", "IWOA vector", "paper IWOA", "closer"], rows), ""]
+    verdict = []
+    for algo in ("WOA", "IWOA"):
+        c = closer[algo]
+        if c["scalar"] or c["vector"]:
+            verdict.append(f"{algo}: closer to the paper's Table 4.2 on {c['scalar']} functions "
+                           f"with the scalar reading, {c['vector']} with the vector reading")
+    geo = {k: float(np.exp(np.mean(np.log(v)))) for k, v in off.items() if v}
+    if geo:
+        verdict.append("off centre (F_ks and F_kr), the geometric mean of the median errors is "
+                       + ", ".join(f"{k} {report.fmt(v)}" for k, v in geo.items()))
+    if verdict:
+        lines += ["Verdict, from the table: " + "; ".join(verdict) + ". The default stays "
+                  "`coefficients=\"scalar\"` (Mirjalili's code) because it is the reading that "
+                  "reproduces the paper's numbers; where the optimum is not at the centre of the "
+                  "box the vector reading is the better optimiser "
+                  "(`jiwoa.minimize(..., coefficients=\"vector\")`).", ""]
+    return lines
+
+
 def _flight_sentence(plan_sections: dict) -> str:
     """What this run did about the flight checks (section 5.3), from what it ran."""
     flown = [n for n, (study, _) in plan_sections.items() if study.flight is not None]
@@ -217,6 +293,7 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
         head, _, body = text.partition("\n")
         lines += [f"{head} (folder `{name}/`)", body, ""]
     lines += centre_bias_section(out, ran)
+    lines += coefficient_section(out, ran)
     lines += ["## P_alpha sweep (IWOA's default)", "",
               f"Median final error over {settings.sweep_trials} trials per value of P_alpha (one "
               "compiled call: a vmap over P_alpha for every function), and the mean rank over "
