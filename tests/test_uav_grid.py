@@ -405,3 +405,150 @@ def test_move_table():
         for d, ds in zip(off, inter):
             nz = int(np.count_nonzero(d))
             assert int(np.count_nonzero(np.any(ds != 0, axis=1))) == 2 ** nz - 2
+
+
+# --------------------------------------------------------------------------------------------
+# Anisotropic cells and a climb limit (3-D pitch limit)
+# --------------------------------------------------------------------------------------------
+
+def _climb_ok(d, spacing, max_slope):
+    dx, dy, dz = (float(v) * s for v, s in zip(d, spacing))
+    return abs(dz) <= max_slope * (1 + 1e-9) * math.hypot(dx, dy)
+
+
+def sloped_oracle(occ, start, goal, spacing, max_slope):
+    """heapq A* (Dijkstra order: h = 0, so independent of the module's heuristic) over the moves
+    that climb at most max_slope of their horizontal length, with Euclidean costs in spacing
+    units."""
+    occ = np.asarray(occ, dtype=bool)
+    start, goal = tuple(int(v) for v in start), tuple(int(v) for v in goal)
+    if not (_is_free(occ, start) and _is_free(occ, goal)):
+        return math.inf
+    deltas = [d for d in itertools.product((-1, 0, 1), repeat=3)
+              if any(d) and _climb_ok(d, spacing, max_slope)]
+    best, closed, heap = {start: 0.0}, set(), [(0.0, start)]
+    while heap:
+        g, c = heapq.heappop(heap)
+        if c in closed:
+            continue
+        closed.add(c)
+        if c == goal:
+            return g
+        for d in deltas:
+            if move_allowed(occ, c, d):
+                nxt = tuple(ci + di for ci, di in zip(c, d))
+                ng = g + math.sqrt(sum((di * s) ** 2 for di, s in zip(d, spacing)))
+                if nxt not in closed and ng < best.get(nxt, math.inf):
+                    best[nxt] = ng
+                    heapq.heappush(heap, (ng, nxt))
+    return math.inf
+
+
+def check_sloped_path(occ, start, goal, res, spacing, max_slope):
+    n = int(res.length)
+    cells = res.cells
+    assert tuple(cells[0]) == tuple(start) and tuple(cells[n - 1]) == tuple(goal)
+    total = 0.0
+    for a, b in zip(cells[:n - 1], cells[1:n]):
+        d = tuple(int(v) for v in b - a)
+        assert all(abs(v) <= 1 for v in d) and any(d)
+        assert move_allowed(occ, tuple(a), d)
+        assert _climb_ok(d, spacing, max_slope), (a, b)   # every segment within the limit
+        total += math.sqrt(sum((v * s) ** 2 for v, s in zip(d, spacing)))
+    np.testing.assert_allclose(total, float(res.cost), rtol=1e-5)
+
+
+SLOPE_CASES = [((1.0, 1.0, 1.0), 1.0),        # cubic cells, 45 degrees: (1, 0, 1) at the limit
+               ((1.0, 1.0, 1.0), 0.8),        # cubic cells, below 45: only (1, 1, 1)-type climbs
+               ((1.0, 1.0, 0.8), 0.8)]        # anisotropic: dz = slope * dx, all 24 climbs kept
+_astar_sloped = {c: jax.jit(lambda o, s, g, c=c: grid.astar(o, s, g, spacing=c[0],
+                                                             max_slope=c[1]))
+                 for c in SLOPE_CASES}
+
+
+@pytest.mark.parametrize("spacing,max_slope", [
+    ((1.0, 1.0, 1.0), 1.0), ((1.0, 1.0, 1.0), 0.8), ((1.0, 1.0, 0.8), 0.8),
+    ((2.0, 2.0, 1.6), 0.8), ((1.0, 2.0, 0.5), 0.3), ((1.0, 1.0, 1.0), 5.0)])
+def test_move_mask_climbs_at_most_max_slope(spacing, max_slope):
+    off, _, _ = grid.moves(3)
+    mask = grid.move_mask(3, spacing, max_slope)
+    assert mask.shape == (26,) and mask.dtype == bool
+    for d, keep in zip(off, mask):
+        dz = abs(d[2]) * spacing[2]
+        horiz = math.hypot(d[0] * spacing[0], d[1] * spacing[1])
+        assert keep == (dz <= max_slope * (1 + 1e-9) * horiz)
+        if keep:
+            assert dz <= max_slope * horiz * (1 + 1e-9)
+    vertical = (off[:, 0] == 0) & (off[:, 1] == 0)
+    assert not mask[vertical].any()                     # never a pure vertical move
+    assert mask[off[:, 2] == 0].all()                   # every level move is kept
+    if spacing[2] <= max_slope * min(spacing[:2]):
+        assert int(mask.sum()) == 24                    # all non-vertical moves kept
+    assert grid.move_mask(3).all() and grid.move_mask(2).all()
+
+
+def test_move_mask_at_45_degrees_on_cubic_cells():
+    off, _, _ = grid.moves(3)
+    mask = grid.move_mask(3, None, 1.0)
+    kept = {tuple(d) for d in off[mask]}
+    assert (1, 0, 1) in kept and (1, 1, -1) in kept and (0, 0, 1) not in kept
+    mask = grid.move_mask(3, None, 0.9)                 # (1, 0, 1) climbs 45 degrees: dropped
+    kept = {tuple(d) for d in off[mask]}
+    assert (1, 0, 1) not in kept and (1, 1, 1) in kept and len(kept) == 26 - 2 - 8
+
+
+@pytest.mark.parametrize("case", SLOPE_CASES, ids=["cubic-45", "cubic-38.7", "aniso-38.7"])
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), density=st.floats(0.0, 0.4))
+def test_sloped_search_is_optimal_and_every_segment_within_the_limit(case, seed, density):
+    spacing, max_slope = case
+    occ, start, goal = random_case(SHAPE3, seed, density)
+    res = run(occ, start, goal, fn=_astar_sloped[case])
+    cost = sloped_oracle(occ, start, goal, spacing, max_slope)
+    assert bool(res.found) == math.isfinite(cost)
+    if not math.isfinite(cost):
+        assert_not_found(res, start)
+        return
+    np.testing.assert_allclose(float(res.cost), cost, rtol=1e-5)   # heuristic admissible
+    check_sloped_path(occ, start, goal, res, spacing, max_slope)
+
+
+@pytest.mark.parametrize("case", SLOPE_CASES, ids=["cubic-45", "cubic-38.7", "aniso-38.7"])
+def test_required_climb_goes_around_and_a_shaft_is_not_found(case):
+    spacing, max_slope = case
+    occ = np.zeros(SHAPE3, bool)
+    start, goal = [2, 2, 0], [2, 2, 3]                  # straight up: needs horizontal travel
+    res = run(occ, start, goal, fn=_astar_sloped[case])
+    assert bool(res.found)
+    np.testing.assert_allclose(float(res.cost), sloped_oracle(occ, start, goal, *case),
+                               rtol=1e-5)
+    check_sloped_path(occ, start, goal, res, spacing, max_slope)
+    assert float(res.cost) > 3 * spacing[2] * math.sqrt(1 + 1 / max_slope ** 2) - 1e-5
+    # unlimited, it climbs the shaft: 3 vertical moves
+    np.testing.assert_allclose(float(run(occ, start, goal).cost), 3.0, rtol=1e-6)
+    shaft = np.ones(SHAPE3, bool)
+    shaft[2, 2, :] = False                              # only a vertical shaft: no way up
+    assert_not_found(run(shaft, start, goal, fn=_astar_sloped[case]), start, expanded=1)
+    assert bool(run(shaft, start, goal).found)
+
+
+def test_plain_spacing_is_bit_for_bit_the_default():
+    occ, start, goal = random_case(SHAPE2, 7, 0.25)
+    plain = run(occ, start, goal)
+    ones = run(occ, start, goal, fn=jax.jit(lambda o, s, g: grid.astar(o, s, g,
+                                                                        spacing=(1.0, 1.0))))
+    for a, b in zip(plain, ones):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_sloped_validation():
+    occ3, occ2 = np.zeros(SHAPE3, bool), np.zeros(SHAPE2, bool)
+    z3, z2 = jnp.zeros(3, jnp.int32), jnp.zeros(2, jnp.int32)
+    with pytest.raises(ValueError, match="3-D"):
+        grid.astar(occ2, z2, z2, max_slope=1.0)
+    for bad in (0.0, -1.0, math.inf, True, "1"):
+        with pytest.raises(ValueError, match="max_slope"):
+            grid.astar(occ3, z3, z3, max_slope=bad)
+    for bad in ((1.0, 1.0), (1.0, 0.0, 1.0), (1.0, math.nan, 1.0), "x"):
+        with pytest.raises(ValueError, match="spacing"):
+            grid.astar(occ3, z3, z3, spacing=bad)

@@ -248,7 +248,8 @@ def test_decode_and_encode_every_frame(kind):
 
 def true_distance(points, sc):
     """Exact signed distance of points [P, 3] to the nearest obstacle (circles/spheres exact,
-    finite cylinders: the capped-cylinder distance) and the vertical terrain clearance."""
+    finite cylinders: the capped-cylinder distance) and the vertical terrain clearance (an upper
+    bound of the terrain distance; the Euclidean one: test_terrain_clearance_is_a_distance_bound)."""
     best = np.full(len(points), np.inf)
     for x, y, z, r in sc["spheres"]:
         best = np.minimum(best, np.linalg.norm(points - [x, y, z], axis=1) - r)
@@ -350,10 +351,19 @@ def check_against_brute_force(scene, X, dtype):
         if bf.min() < safety - tol:
             assert collision > 0 and not bool(out.feasible[i]), (i, bf.min(), safety)
             seen.add("collision")
-        if sc["has_terrain"]:  # the slack of the terrain bound (slope bound of the segment)
-            slack = 0.5 * (np.abs(np.diff(pts[:, 2])) + path_np.slope_bound(pts[:-1], pts[1:], sc)
-                           * np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1))
-            far = bf > safety + slack + tol + seg_len / 199
+        if sc["has_terrain"]:  # a sufficient condition, looser than the bound itself: the
+            # symmetric vertical-gap bound (c_a + c_b - |dz| - L_0 |dxy|) / 2 <= g_lo, divided by
+            # sqrt(1 + L^2) with L the slope bound within reach max(c_a, c_b) >= g_lo (>= L_R)
+            gap = pts[:, 2] - path_np.ground(sc, pts[:, 0], pts[:, 1])
+            dxy = np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1)
+            g_sym = 0.5 * (gap[:-1] + gap[1:] - np.abs(np.diff(pts[:, 2]))
+                           - path_np.slope_bound(pts[:-1], pts[1:], sc) * dxy)
+            lip = path_np.slope_bound(pts[:-1], pts[1:], sc,
+                                      reach=np.maximum(np.maximum(gap[:-1], gap[1:]), 0.0))
+            far = g_sym / np.sqrt(1 + lip * lip) > safety + tol
+            for cx, cy, cz, r in sc["spheres"]:   # and the spheres, exactly (+ a segment)
+                d = path_np.point_segment_distance(pts[:-1], pts[1:], np.array([cx, cy, cz])) - r
+                far &= d > safety + seg_len + tol
         elif exact:            # the brief's margin: clearance + one segment length
             far = bf > safety + seg_len + tol
         else:                  # capped cylinders: max(radial, vertical) >= distance / sqrt 2
@@ -678,13 +688,14 @@ def test_altitude_cost_finite_at_mid_band_and_edges(dtype):
             assert np.all(np.isfinite(np.asarray(grad))), name
             ref = path_np.evaluate(X[0], scene, None, N_WAY, N_SAMP, "absolute")
             assert F3 == pytest.approx(ref["altitude"], rel=1e-4, abs=1e-6), name
-            # uniform climb: every dense segment has dz = (g - s)_z / (M - 1)
-            dz = (g[2] - s[2]) / (N_SAMP - 1)
-            zs = s[2] + dz * np.arange(1, N_SAMP)
+            # uniform climb over the path points of F3 (start, waypoints, goal: section 5.5),
+            # every one of the N_WAY + 1 pieces has dz = (g - s)_z / (N_WAY + 1)
+            dz = (g[2] - s[2]) / (N_WAY + 1)
+            zs = s[2] + dz * np.arange(1, N_WAY + 2)
             den = np.maximum(1 - np.cos(2 * np.pi * (zs - h0) / (h1 - h0)), ALTITUDE_FLOOR)
             assert F3 == pytest.approx(np.sum(dz * dz / den), rel=1e-3, abs=1e-6), name
             if name == "mid":  # a gentle climb at mid-band costs little (1 - cos ~ 2)
-                assert F3 < 0.1
+                assert F3 < 0.5
             elif name == "along_low_edge":
                 assert F3 == pytest.approx(0.0, abs=1e-6)
             else:              # the floor makes the edges expensive, and finite
@@ -804,3 +815,147 @@ def test_path_config_validation(kwargs, match):
 def test_path_config_accepts_limits():
     PathConfig(num_waypoints=2, num_samples=4)
     PathConfig(num_waypoints=256, num_samples=258, frame="absolute", spline="control")
+
+
+# ----------------------------------------------------------------------------- sampling consistency
+
+# One fixed path (absolute waypoints) in a 3-D scene with spheres whose altitude band it leaves
+# a little (below H_min near the second waypoint, above H_max near the fifth) and through one
+# sphere, and in a 2-D scene with circles it crosses.
+CONSIST_3D = dict(kind="3d", lower=[0, 0, 0], upper=[40, 40, 20], start=[2, 2, 5],
+                  goal=[38, 38, 12], safety_radius=0.5, altitude=[3, 17],
+                  obstacles=[dict(shape="sphere", center=[20, 21, 9], radius=3.0),
+                             dict(shape="sphere", center=[30, 26, 14], radius=2.5)])
+CONSIST_2D = dict(kind="2d", lower=[0, 0], upper=[40, 40], start=[2, 2], goal=[38, 38],
+                  safety_radius=0.5, obstacles=[dict(shape="circle", center=[20, 21], radius=3.0),
+                                                dict(shape="circle", center=[9, 14], radius=2.0)])
+CONSIST_WAY = np.array([[8, 10, 3.5], [14, 14, 2.6], [20, 19, 8], [27, 27, 14], [33, 33, 17.6]])
+CONSIST_TERMS = ("threat", "length", "altitude", "collision", "band", "pitch", "bounds", "turn")
+
+
+def _terms_at(table, way, m):
+    scene = parse_scene(table)
+    nodes = np.vstack([np.asarray(scene.start), way, np.asarray(scene.goal)])
+    cfg = PathConfig(num_waypoints=len(way), num_samples=m)
+    t = jax.jit(lambda n: path.evaluate_nodes(n, scene, PARAMS, cfg))(jnp.asarray(nodes,
+                                                                                jnp.float32))
+    return {k: float(getattr(t, k)) for k in PathTerms._fields if k != "feasible"}, \
+        bool(t.feasible)
+
+
+@pytest.mark.parametrize("table", [CONSIST_3D, CONSIST_2D], ids=["3d", "2d"])
+def test_cost_terms_do_not_depend_on_num_samples(table):
+    """Threat, length, altitude, collision, band, pitch of the same path agree within 1% at
+    M = 64, 128 and 512 (relative to M = 512); zero terms stay zero."""
+    way = CONSIST_WAY if table["kind"] == "3d" else CONSIST_WAY * [1, 1, 0]
+    ref, _ = _terms_at(table, way, 512)
+    assert ref["collision"] > 0 and ref["threat"] > 0
+    if table["kind"] == "3d":
+        assert ref["band"] > 0 and ref["altitude"] > 0 and ref["pitch"] > 0
+    for m in (64, 128):
+        got, _ = _terms_at(table, way, m)
+        for k in CONSIST_TERMS:
+            if ref[k] == 0:
+                assert got[k] == 0, (k, m)
+            else:
+                assert abs(got[k] - ref[k]) <= 0.01 * abs(ref[k]), (k, m, got[k], ref[k])
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_feasible_paths_stay_feasible(kind):
+    """The arc-length measures change the numbers, not the verdict: a path is feasible exactly
+    when every segment keeps the safety radius, every sample is inside the box and the band and
+    every segment and waypoint is within the pitch and turn limits (the per-element checks of
+    the old sums); the straight line stays feasible at every M."""
+    scene = SCENES[kind]
+    rng = np.random.default_rng(7)
+    X = random_x(rng, scene)
+    out = eval_batch(as_dtype(X, np.float32), scene, PARAMS, CFG)
+    sc = path_np.scene_arrays(scene)
+    robust = 1e-3 * diag(scene)
+    n_feasible = 0
+    for i, x in enumerate(X):
+        ref = path_np.evaluate(x, scene, PARAMS, N_WAY, N_SAMP)
+        pts, clear = ref["samples"], ref["clearance"]
+        ok = bool(np.all(clear >= sc["safety"]))
+        for k in range(scene.ndim):
+            ok &= bool(np.all((pts[:, k] >= sc["lower"][k]) & (pts[:, k] <= sc["upper"][k])))
+        if scene.ndim == 3:
+            h0, h1 = sc["altitude"]
+            ok &= bool(np.all((pts[:, 2] >= h0) & (pts[:, 2] <= h1)))
+            seg = np.diff(pts, axis=0)
+            ok &= bool(np.all(np.abs(seg[:, 2]) <= math.tan(PARAMS.max_pitch)
+                              * np.linalg.norm(seg[:, :2], axis=1)))
+        ok &= ref["max_turn"] <= PARAMS.max_turn
+        if ref["slack"] > robust:
+            assert bool(out.feasible[i]) == ok, i
+        n_feasible += ok
+    assert n_feasible > 0
+    zero = np.zeros(dims(scene, CFG))
+    for m in (N_SAMP, 64, 256):
+        cfg = PathConfig(num_waypoints=N_WAY, num_samples=m)
+        assert bool(jax.jit(lambda x: evaluate(x, scene, PARAMS, cfg).feasible)(
+            jnp.asarray(zero, jnp.float32))), m
+
+
+# ----------------------------------------------------------------------------- terrain distance
+
+STEEP = dict(kind="terrain", lower=[0, 0, -5], upper=[20, 20, 30], start=[0.5, 0.5, 25],
+             goal=[19.5, 19.5, 25], safety_radius=0.5, altitude=[0, 30],
+             terrain=dict(a=0.5, b=0.8, c=0.6, d=0.9, e=0.4, f=0.7, g=0.3, scale=2.0,
+                          amplitude=1.0, base=0.0,
+                          peaks=[dict(center=[6, 7], height=8.0, spread=[2.0, 2.5]),
+                                 dict(center=[13, 12], height=7.0, spread=[1.8, 1.8]),
+                                 dict(center=[10, 4], height=-5.0, spread=[2.0, 1.5]),
+                                 dict(center=[4, 15], height=6.0, spread=[1.5, 2.5])]))
+
+
+def test_terrain_clearance_is_a_distance_bound():
+    """On steep terrain (slope bound up to ~7, narrow peaks), the terrain clearance of random segments never
+    exceeds the Euclidean distance to the surface (brute force: the surface on a 0.02 grid
+    against 60 points of the segment, minus the grid error), and is not uselessly loose."""
+    with jax.enable_x64(True):
+        scene = parse_scene(STEEP, dtype=np.float64)
+        sc = path_np.scene_arrays(scene)
+        h = 0.02
+        gx = np.arange(-8.0, 28.0 + h / 2, h)
+        X, Y = np.meshgrid(gx, gx, indexing="ij")
+        surf = np.stack([X.ravel(), Y.ravel(), path_np.ground(sc, X.ravel(), Y.ravel())], 1)
+        lip = float(scene.terrain.lipschitz)
+        grid_err = 0.5 * h * math.sqrt(2.0) * math.sqrt(1 + lip * lip)  # nearest grid node
+        rng = np.random.default_rng(11)
+        n = 48  # segments as long as a path's sample spacing, 0.3 to 6 above the ground
+        a = np.column_stack([rng.uniform(3, 17, (n, 2)), np.zeros(n)])
+        b = a + np.column_stack([rng.normal(0, 0.2, (n, 2)), np.zeros(n)])
+        lift = rng.uniform(0.5, 6.0, n)
+        for p in (a, b):
+            p[:, 2] = path_np.ground(sc, p[:, 0], p[:, 1]) + lift + rng.uniform(0, 0.2, n)
+        bound = np.asarray(seg_clear(jnp.asarray(a), jnp.asarray(b), scene))
+        ratios = []
+        for i in range(n):
+            seg = a[i] + np.linspace(0, 1, 60)[:, None] * (b[i] - a[i])
+            # the nearest surface point is within horizontal distance (vertical gap) of a point
+            reach = float(np.min(seg[:, 2] - path_np.ground(sc, seg[:, 0], seg[:, 1])))
+            reach += float(np.linalg.norm(b[i, :2] - a[i, :2])) + 2 * h
+            s = surf[np.linalg.norm(surf[:, :2] - seg[:, :2].mean(0), axis=1) <= reach]
+            d2 = np.min(((seg[:, None, :] - s[None, :, :]) ** 2).sum(-1), axis=1)
+            true = float(np.sqrt(d2.min()))
+            assert bound[i] <= true + grid_err, (i, bound[i], true)
+            ratios.append(bound[i] / true)
+        ratios = np.array(ratios)
+        print(f"bound / true distance: mean {ratios.mean():.3f}, min {ratios.min():.3f}")
+        assert np.mean(ratios) >= 0.2, ratios
+
+
+def test_host_clearance_matches_the_point_bound():
+    """scene.host_clearance (start/goal checks) is the cost's bound at one point."""
+    from jiwoa.uav.scene import host_clearance
+    with jax.enable_x64(True):
+        scene = parse_scene(STEEP, dtype=np.float64)
+        rng = np.random.default_rng(3)
+        sc = path_np.scene_arrays(scene)
+        p = np.column_stack([rng.uniform(0, 20, (20, 2)), np.zeros(20)])
+        p[:, 2] = path_np.ground(sc, p[:, 0], p[:, 1]) + rng.uniform(-1, 8, 20)
+        dev = np.asarray(seg_clear(jnp.asarray(p), jnp.asarray(p), scene))
+        host = np.array([host_clearance(scene, q)[0] for q in p])
+        np.testing.assert_allclose(host, dev, rtol=1e-9, atol=1e-9)

@@ -15,7 +15,7 @@ import pytest
 
 from jiwoa.cli import main
 from jiwoa.experiments.plan import PlanConfigError, parse_plan, run_plan
-from jiwoa.uav import optimum, planning
+from jiwoa.uav import grid, optimum, planning
 from jiwoa.uav.path import CostParams, PathConfig, segment_clearance
 from jiwoa.uav.scene import SceneError, parse_scene
 
@@ -252,3 +252,75 @@ def test_run_plan_float64(tmp_path):
     data = json.loads((tmp_path / "plan.json").read_text())
     assert data["dtype"] == "float64"
     assert np.isfinite(data["summary"]["woa"]["cost"]["mean"])
+
+
+# ----------------------------------------------------------------------------------------------
+# Pitch-aware voxel A* (3-D)
+
+CLIMB_RAW = {
+    "kind": "3d", "lower": [0.0, 0.0, 0.0], "upper": [30.0, 30.0, 16.0], "altitude": [1.0, 15.0],
+    "start": [3.0, 3.0, 3.0], "goal": [27.0, 27.0, 13.0], "safety_radius": 0.5,
+    "obstacles": [{"shape": "sphere", "center": [15.0, 15.0, 8.0], "radius": 4.0}],
+}
+CLIMB_COST = CostParams(d_min=0.5)
+CLIMB_CFG = PathConfig(num_waypoints=6, num_samples=64)
+
+
+def test_astar_spacing_and_every_voxel_move_climbs_within_the_limit():
+    scene = parse_scene(CLIMB_RAW)
+    assert planning.astar_spacing(SCENE, 0.5, math.radians(45.0)) == ((0.5, 0.5), None)
+    for deg in (20.0, 45.0, 70.0):
+        mu = math.radians(deg)
+        spacing, slope = planning.astar_spacing(scene, 1.0, mu, 0.6)
+        assert slope == pytest.approx(0.6 * math.tan(mu))
+        assert spacing[:2] == (1.0, 1.0) and spacing[2] == pytest.approx(min(1.0, slope))
+        off, _, _ = grid.moves(3)
+        for d in off[grid.move_mask(3, spacing, slope)]:
+            climb = abs(d[2]) * spacing[2]
+            horiz = math.hypot(d[0] * spacing[0], d[1] * spacing[1])
+            assert climb <= math.tan(mu) * 0.6 * horiz * (1 + 1e-9) and horiz > 0
+
+
+def test_astar_3d_required_climb_respects_the_pitch_limit():
+    scene = parse_scene(CLIMB_RAW)
+    mu = math.radians(30.0)
+    cost = CLIMB_COST._replace(max_pitch=mu)
+    cell = 1.0
+    spacing, slope = planning.astar_spacing(scene, cell, mu)
+    occ = planning.occupancy(scene, spacing, jnp.float32, margin=0.5)
+    assert occ.shape == planning.astar_grid_shape(scene, spacing)
+    lo = np.array([0.0, 0.0, 1.0])
+    sp = np.asarray(spacing)
+    s = np.round((np.asarray(CLIMB_RAW["start"]) - lo) / sp).astype(np.int32)
+    g = np.round((np.asarray(CLIMB_RAW["goal"]) - lo) / sp).astype(np.int32)
+    occ = occ.at[tuple(s)].set(False).at[tuple(g)].set(False)
+    res = grid.astar(occ, jnp.asarray(s), jnp.asarray(g), spacing=tuple(sp / cell),
+                     max_slope=slope)
+    assert bool(res.found)
+    cells = np.asarray(res.cells)[: int(res.length)] * sp + lo
+    d = np.diff(cells, axis=0)
+    assert np.all(np.abs(d[:, 2]) <= slope * np.hypot(d[:, 0], d[:, 1]) * (1 + 1e-6))
+    assert np.any(d[:, 2] > 0)                                   # it does climb
+    r = planning.plan_astar(scene, config=CLIMB_CFG, cost=cost, cell=cell, margin=0.5)
+    assert r.found.tolist() == [True]
+    np.testing.assert_allclose(r.grid_length, float(res.cost) * cell, rtol=1e-5)
+    assert float(r.terms.max_pitch[0]) <= mu
+    assert bool(r.success[0])
+
+
+def test_astar_pitch_safety_is_checked():
+    # (a goal unreachable under the climb limit: tests/test_uav_grid.py, the vertical shaft)
+    with pytest.raises(ValueError, match="pitch_safety"):
+        planning.plan_astar(parse_scene(CLIMB_RAW), config=CLIMB_CFG, cost=CLIMB_COST,
+                            pitch_safety=1.5)
+
+
+def test_astar_2d_is_the_plain_grid_search():
+    cell = 0.25
+    r = planning.plan_astar(SCENE, config=CFG, cost=COST, cell=cell, margin=0.2)
+    occ = planning.occupancy(SCENE, cell, jnp.float32, margin=0.2)
+    s = np.round(np.asarray([1.0, 1.0]) / cell).astype(np.int32)
+    g = np.round(np.asarray([19.0, 19.0]) / cell).astype(np.int32)
+    occ = occ.at[tuple(s)].set(False).at[tuple(g)].set(False)
+    res = grid.astar(occ, jnp.asarray(s), jnp.asarray(g), dtype=jnp.float32)
+    assert r.grid_length == float(res.cost * cell)

@@ -11,7 +11,9 @@ and reports (:class:`FlightReport`):
   ``[0, max_rotor_speed]`` or the collective-thrust set-point at its limit;
 * ``min_clearance``: the smallest certified clearance (:func:`jiwoa.uav.path.segment_clearance`)
   of the flown polyline, sampled every ``clearance_stride`` steps, to every obstacle and the
-  terrain (m); ``collision``: below the scene's safety radius;
+  terrain (m): a certified lower bound of the Euclidean distance from every point of that
+  polyline (terrain included: the same bound as the cost's); ``collision``: below the scene's
+  safety radius;
 * ``crashed``: a surface was touched (clearance < 0), the floor or ceiling of a 3-D box was
   crossed, or the vehicle tilted past 90 degrees;
 * ``reached`` / ``flight_time``: the first time the vehicle is within ``goal_tolerance`` of the

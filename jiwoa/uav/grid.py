@@ -8,6 +8,16 @@ Moves and costs
     From a cell, every neighbour that differs by -1, 0 or +1 along each axis (8 moves in 2-D,
     26 in 3-D) at the cost of the move's Euclidean length: 1, sqrt(2) or sqrt(3) cell units.
 
+Anisotropic cells and a climb limit (3-D, optional)
+    ``spacing`` gives the cells' extent along each axis (default 1 each); a move then costs the
+    Euclidean length of its displacement in those units. ``max_slope`` (3-D only) keeps only
+    the moves whose climb is at most ``max_slope`` times their horizontal length,
+    ``|dz| sz <= max_slope * sqrt((dx sx)^2 + (dy sy)^2)`` (:func:`move_mask`): no pure
+    vertical move, and an up/down move only together with a horizontal one. This is how a
+    pitch limit ``mu_max`` is respected: with ``max_slope = tan(mu_max)`` every segment of
+    every path climbs at most ``mu_max``. Choosing the vertical cell size
+    ``sz = max_slope * sx`` (and ``sx == sy``) keeps all 24 non-vertical moves.
+
 No corner cutting
     A move is allowed only if its target cell is free *and* every axis-aligned intermediate
     cell of the move is free: the cells reached by applying the move along a nonempty proper
@@ -18,9 +28,14 @@ No corner cutting
     the grid count as blocked.
 
 Search
-    Heuristic h = Euclidean distance to the goal, which is consistent for these moves, so the
-    first time the goal is taken from the open set its g-score is optimal and closed cells are
-    never reopened. The state lives in flat arrays over all G = prod(shape) cells: ``f`` (g + h
+    Heuristic h = Euclidean distance to the goal (in ``spacing`` units), which is consistent
+    for these moves (each costs the Euclidean length of its displacement), so the first time
+    the goal is taken from the open set its g-score is optimal and closed cells are never
+    reopened. With ``max_slope = m`` it is the length of the shortest continuous path of
+    slope at most m everywhere, ``sqrt(dz^2 + max(dxy, |dz| / m)^2)`` (a climb steeper than m
+    needs at least ``|dz| / m`` of horizontal travel): the exact cost of a relaxation in which
+    every allowed move is itself a feasible straight path, hence admissible and consistent
+    (h(a) <= c(a, b) + h(b)) too, and never below the Euclidean one. The state lives in flat arrays over all G = prod(shape) cells: ``f`` (g + h
     of open cells, inf for unseen and closed ones), ``g``, a closed mask, the parent index and
     the depth (number of moves from the start). Each iteration of a ``lax.while_loop`` takes
     the open cell of minimal f, closes it, and relaxes its K neighbours with one gather and a
@@ -71,14 +86,14 @@ from jax import lax
 
 from jiwoa.numerics import float_dtype
 
-__all__ = ["GridPath", "astar", "moves"]
+__all__ = ["GridPath", "astar", "move_mask", "moves"]
 
 
 class GridPath(NamedTuple):
     """Result of :func:`astar`. Under vmap every field gains the batch axis in front."""
 
     found: jax.Array      # bool []: a path exists
-    cost: jax.Array       # float []: its length in cell units; inf when not found
+    cost: jax.Array       # float []: its length in cell (``spacing``) units; inf when not found
     cells: jax.Array      # int32 [max_path, ndim]: cells from start to goal; rows past `length`
     #                       repeat the goal (or the start, as given, when not found)
     length: jax.Array     # int32 []: valid rows of `cells` (min(cells on path, max_path); 0 when
@@ -113,6 +128,27 @@ def moves(ndim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     for arr in (off, lengths, inter):
         arr.setflags(write=False)
     return off, lengths, inter
+
+
+_SLOPE_RTOL = 1e-9  # a move exactly at the climb limit counts as within it
+
+
+def move_mask(ndim: int, spacing=None, max_slope: float | None = None) -> np.ndarray:
+    """bool [K]: which moves of :func:`moves` (``ndim``) are used under a climb limit.
+
+    With ``max_slope`` (3-D only) move k is kept iff its climb is at most ``max_slope`` times
+    its horizontal length, both in ``spacing`` units (default 1 per axis):
+    ``|dz| sz <= max_slope * sqrt((dx sx)^2 + (dy sy)^2)`` (up to a relative 1e-9), so no
+    pure vertical move is ever kept. Without ``max_slope`` every move is kept.
+    """
+    off, _, _ = moves(ndim)
+    if max_slope is None:
+        return np.ones(len(off), dtype=bool)
+    sp = np.ones(ndim) if spacing is None else np.asarray(spacing, dtype=np.float64)
+    d = off * sp[None, :]
+    climb = np.abs(d[:, 2])
+    horiz = np.hypot(d[:, 0], d[:, 1])
+    return climb <= float(max_slope) * (1.0 + _SLOPE_RTOL) * horiz
 
 
 def _block_size(size: int, num_moves: int) -> int:
@@ -152,7 +188,8 @@ def _cell_argument(name: str, value, ndim: int) -> jax.Array:
 
 
 def astar(occupied: jax.Array, start: jax.Array, goal: jax.Array, *,
-          max_path: int | None = None, dtype=None) -> GridPath:
+          max_path: int | None = None, dtype=None, spacing=None,
+          max_slope: float | None = None) -> GridPath:
     """Optimal 8-/26-connected path on an occupancy grid, without corner cutting (A*).
 
     Args:
@@ -166,6 +203,14 @@ def astar(occupied: jax.Array, start: jax.Array, goal: jax.Array, *,
       dtype: float dtype of ``cost`` and of the search's g/f scores (any floating dtype);
         default ``None``: JAX's default float dtype, float32 unless x64 is enabled
         (:func:`jiwoa.numerics.float_dtype`). float64 needs jax x64 enabled.
+      spacing: the cells' extent per axis (``ndim`` positive numbers, static); default
+        ``None``: 1 each (the plain grid). Move costs, the heuristic and ``cost`` are in these
+        units.
+      max_slope: 3-D only (static): keep only the moves that climb at most ``max_slope`` times
+        their horizontal length (:func:`move_mask`; a pitch limit ``mu`` is
+        ``max_slope = tan(mu)``); the heuristic becomes the slope-limited distance (module
+        docstring). A goal that cannot be reached under the limit gives ``found=False``.
+        Default ``None``: no limit.
 
     Returns:
       :class:`GridPath`. ``start == goal`` (free) gives found, cost 0, length 1, expanded 1.
@@ -197,16 +242,33 @@ def astar(occupied: jax.Array, start: jax.Array, goal: jax.Array, *,
         raise ValueError(f"max_path must be a positive int or None; got {max_path!r}")
     max_path = int(max_path)
     fdt = float_dtype(dtype)
-    return _search(occ, start, goal, max_path, fdt)
+    if spacing is not None:
+        try:
+            spacing = tuple(float(v) for v in np.asarray(spacing, dtype=np.float64).reshape(-1))
+        except (TypeError, ValueError):
+            raise ValueError(f"spacing must be {ndim} positive numbers; got {spacing!r}") from None
+        if len(spacing) != ndim or not all(math.isfinite(v) and v > 0 for v in spacing):
+            raise ValueError(f"spacing must be {ndim} positive numbers; got {spacing!r}")
+    if max_slope is not None:
+        if ndim != 3:
+            raise ValueError("max_slope (a climb limit) applies to 3-D grids only")
+        if (isinstance(max_slope, bool) or not isinstance(max_slope, (int, float, np.floating,
+                                                                      np.integer))
+                or not math.isfinite(float(max_slope)) or float(max_slope) <= 0):
+            raise ValueError(f"max_slope must be a positive finite number; got {max_slope!r}")
+        max_slope = float(max_slope)
+    return _search(occ, start, goal, max_path, fdt, spacing=spacing, max_slope=max_slope)
 
 
-def _search(occ, start, goal, max_path, fdt, block=None) -> GridPath:
+def _search(occ, start, goal, max_path, fdt, block=None, spacing=None,
+            max_slope=None) -> GridPath:
     """One search; under ``jax.vmap`` the whole batch runs as one natively batched search."""
     ndim = occ.ndim
 
     @jax.custom_batching.custom_vmap
     def one(occ, start, goal):
-        out = _batched_search(occ[None], start[None], goal[None], max_path, fdt, block)
+        out = _batched_search(occ[None], start[None], goal[None], max_path, fdt, block,
+                              spacing, max_slope)
         return jax.tree.map(lambda x: x[0], out)
 
     @one.def_vmap
@@ -215,13 +277,14 @@ def _search(occ, start, goal, max_path, fdt, block=None) -> GridPath:
         occ = occ if occ_b else occ[None]                           # [B or 1, *shape]
         start = start if start_b else jnp.broadcast_to(start[None], (axis_size, ndim))
         goal = goal if goal_b else jnp.broadcast_to(goal[None], (axis_size, ndim))
-        out = _batched_search(occ, start, goal, max_path, fdt, block)
+        out = _batched_search(occ, start, goal, max_path, fdt, block, spacing, max_slope)
         return out, jax.tree.map(lambda _: True, out)
 
     return one(occ, start, goal)
 
 
-def _batched_search(occ, start, goal, max_path, fdt, block=None) -> GridPath:
+def _batched_search(occ, start, goal, max_path, fdt, block=None, spacing=None,
+                    max_slope=None) -> GridPath:
     """B searches in lockstep. occ [B or 1, *shape] bool, start/goal [B, ndim] int32.
 
     All state is flat over the B * G (member, cell) pairs, so that one iteration is a couple of
@@ -241,7 +304,10 @@ def _batched_search(occ, start, goal, max_path, fdt, block=None) -> GridPath:
     off, lengths, _ = moves(ndim)
     strides = np.array([math.prod(shape[a + 1:]) for a in range(ndim)], dtype=np.int64)
     dflat = jnp.asarray(off @ strides, dtype=jnp.int32)            # [K]
+    if spacing is not None:                                          # anisotropic cells
+        lengths = np.linalg.norm(off * np.asarray(spacing)[None, :], axis=1)
     step = jnp.asarray(lengths, dtype=fdt)                           # [K]
+    enabled = move_mask(ndim, spacing, max_slope)                    # [K] climb limit
     dims = jnp.asarray(shape, dtype=jnp.int32)
     strides_j = jnp.asarray(strides, dtype=jnp.int32)
     inf = jnp.asarray(jnp.inf, dtype=fdt)
@@ -264,9 +330,19 @@ def _batched_search(occ, start, goal, max_path, fdt, block=None) -> GridPath:
     valid = in_range & ~occ_flat[occ_row0 + s] & ~occ_flat[occ_row0 + t]
 
     allowed = jax.vmap(_allowed_moves)(occ).reshape(nocc * size, -1)  # [Bo * G, K]
+    if not enabled.all():
+        allowed = allowed & jnp.asarray(enabled)[None, :]
     coords = jnp.stack(jnp.unravel_index(jnp.arange(size, dtype=jnp.int32), shape), axis=1)
     diff = (coords[None, :, :] - goal[:, None, :]).astype(fdt)       # [B, G, ndim]
-    h = jnp.sqrt(jnp.sum(diff * diff, axis=2))                       # [B, G]
+    if spacing is not None:
+        diff = diff * jnp.asarray(spacing, dtype=fdt)[None, None, :]
+    if max_slope is None:
+        h = jnp.sqrt(jnp.sum(diff * diff, axis=2))                   # [B, G]
+    else:  # slope-limited distance: at least |dz| / m of horizontal travel
+        m = max_slope * (1.0 + _SLOPE_RTOL)
+        dz = jnp.abs(diff[..., 2])
+        hxy2 = jnp.maximum(diff[..., 0] ** 2 + diff[..., 1] ** 2, (dz / m) ** 2)
+        h = jnp.sqrt(hxy2 + dz * dz)
     h = jnp.pad(h, ((0, 0), (0, size_p - size))).reshape(-1)         # [B * Gp]
     iota_blk = jnp.arange(nblk, dtype=jnp.int32)
     iota_in = jnp.arange(blk, dtype=jnp.int32)

@@ -16,18 +16,26 @@ Everything below is computed on the polyline through those dense samples (segmen
 * **clearance** of a segment: a certified lower bound of the distance from every point of the
   segment to the nearest obstacle surface. Spheres and 2-D circles: the exact point-segment
   distance. Capped vertical cylinders: ``max(radial, vertical)`` excess of the segment, a lower
-  bound that is exact for full-height columns. Terrain: the vertical clearance
-  ``z - ground(x, y)`` at both ends, lowered by a bound L_g of the ground's slope over the
-  segment (:func:`terrain_slope_bound`), ``(c_a + c_b - |dz| - L_g |dxy|) / 2``. A segment is in collision when its clearance is below
-  the scene's ``safety_radius``; because the bound is certified, a path through an obstacle is
-  never reported feasible.
-* **F1 threat** (5.5), as printed, with ``d_tb`` = the clearance of segment t (>= 0) and
-  ``d_{t,t-1}`` its length: ``d cos(pi d_tb / 3 d_min)`` up to ``d_min``,
-  ``(sqrt 3 / 3) d cos(pi d_tb / 6 d_min)`` up to ``3 d_min``, 0 beyond.
+  bound that is exact for full-height columns. Terrain: a certified lower bound of the
+  Euclidean distance to the ground surface (:func:`terrain_clearance`): the vertical gap
+  ``z - ground(x, y)`` at both ends, lowered by a bound L_0 of the ground's slope over the
+  segment (:func:`terrain_slope_bound`) to g_lo, a bound of the vertical gap on the whole
+  segment (at least ``(c_a + c_b - |dz| - L_0 |dxy|) / 2``), then divided by ``sqrt(1 + L_R^2)``
+  with L_R the slope bound within reach R = g_lo of the segment. The same bounds at the
+  samples themselves (zero-length segments) are the point clearances. A segment is in
+  collision when its clearance is below the scene's ``safety_radius``; because the bound is
+  certified, a path through an obstacle is never reported feasible.
+* **F1 threat** (5.5), as printed, with ``d_tb`` = the clearance of path point t (>= 0):
+  ``q(d) = cos(pi d / 3 d_min)`` up to ``d_min``, ``(sqrt 3 / 3) cos(pi d / 6 d_min)`` up to
+  ``3 d_min``, 0 beyond, weighted by length: the trapezoid rule of q at the samples along the
+  arc length, ``sum_t d_{t,t-1} (q_{t-1} + q_t) / 2`` (consistent in num_samples).
 * **F2 length** (5.5): the sum of segment lengths.
-* **F3 altitude** (5.5), in jiwoa's reading: ``dz^2 / (1 - cos(2 pi (z - H_min)
-  / (H_max - H_min)))``, the denominator floored at ``ALTITUDE_FLOOR`` (the printed ``1 + cos``
-  is zero at mid-band). 2-D scenes: F3 = 0.
+* **F3 altitude** (5.5), as the paper writes it, over path points with a length-consistent
+  discretisation: the path points are the curve points at the node parameters (start,
+  waypoints, goal; the nodes for an interpolating spline, :func:`turn_polygon`), T =
+  num_waypoints + 1 terms ``dz_t^2 / (1 - cos(2 pi (z_t - H_min) / (H_max - H_min)))``
+  (jiwoa's reading ``1 - cos``: the printed ``1 + cos`` is zero at mid-band), the denominator
+  floored at ``ALTITUDE_FLOOR``; independent of num_samples. 2-D scenes: F3 = 0.
 * **Constraints** (5.4): altitude band on every sample (3-D); turning angle ``beta_i`` at every
   waypoint, the angle between the horizontal projections of consecutive node segments
   (start, waypoints, goal; for a control-point spline, the curve's points at the node
@@ -35,8 +43,16 @@ Everything below is computed on the polyline through those dense samples (segmen
   shorter than ``TURN_TOLERANCE`` x the box diagonal turns by 0);
   pitch ``atan2(|dz|, |dxy|)`` of every dense segment ``<= max_pitch`` (measured as the climb in
   excess, ``|dz| - tan(max_pitch) |dxy|``); every sample inside the box; no collision.
-  Violations are summed as non-negative measures (lengths; turning radians scaled by the box
-  diagonal / pi), reported separately and added to the cost as
+  Violations are non-negative measures, each consistent in num_samples (the same path gives
+  the same numbers, up to the discretisation error, at any M): ``collision`` and ``band``,
+  ``bounds`` are integrated along the arc length, in depth x length units: the trapezoid rule
+  of the samples' excess (``sum_t d_{t,t-1} (e_{t-1} + e_t) / 2``; collision depth
+  ``max(safety - clearance, 0)`` at the samples) plus, for collision, the segment's certified
+  depth beyond both of its ends' times its length (an obstacle between two samples still
+  counts: collision is zero exactly when every segment keeps the safety radius); ``pitch`` is
+  the climb in excess, a length, summed over segments (refining a segment does not change it:
+  already consistent); ``turn`` is per waypoint (M-independent), in radians, added as
+  radians x box diagonal / pi. They are reported separately and added to the cost as
   ``penalty * V' + infeasible * diagonal * [V' > 0]``, where V' measures the same constraints
   tightened by ``margin`` (length units; the turning limit by margin / diagonal radians, the
   climb by margin / diagonal x segment length): the optimiser aims a little inside every limit,
@@ -145,13 +161,13 @@ class PathTerms(NamedTuple):
     length: jax.Array           # F2
     altitude: jax.Array         # F3
     penalty: jax.Array
-    collision: jax.Array        # sum over segments of max(safety_radius - clearance, 0)
-    band: jax.Array             # altitude band violation
-    bounds: jax.Array           # samples outside the box
+    collision: jax.Array        # integral of max(safety_radius - clearance, 0) ds (depth x length)
+    band: jax.Array             # integral of the altitude band excess ds (depth x length)
+    bounds: jax.Array           # integral of the excess outside the box ds (depth x length)
     turn: jax.Array             # sum of max(beta_i - max_turn, 0), radians
     pitch: jax.Array            # sum of max(|dz| - tan(max_pitch) |dxy|, 0), length
     feasible: jax.Array         # bool: every measure is zero
-    min_clearance: jax.Array    # smallest certified segment clearance
+    min_clearance: jax.Array    # smallest certified segment clearance (a distance bound)
     max_turn: jax.Array         # radians
     mean_turn: jax.Array
     max_pitch: jax.Array
@@ -262,28 +278,53 @@ def _rows(nodes: jax.Array, config: PathConfig) -> list[jax.Array]:
 
 
 def segment_clearance(a, b, scene: Scene) -> jax.Array:
-    """Certified lower bound of the obstacle and terrain clearance of segments ``a -> b``.
+    """Certified lower bound of the distance from every point of segments ``a -> b`` to the
+    nearest obstacle or terrain surface.
 
     ``a``, ``b``: ``[S, 3]`` arrays or lists of three ``[S]`` coordinate rows; returns ``[S]``.
-    See the module docstring for each shape. Obstacles are visited by a ``fori_loop`` over the
-    slots (masked slots are skipped), each step elementwise on the ``[S]`` rows: XLA's CPU code
-    is several times slower on ``[S, K]`` planes reduced over a short minor axis.
+    See the module docstring for each shape (terrain: :func:`terrain_clearance`). Obstacles
+    are visited by a ``fori_loop`` over the slots (masked slots are skipped), each step
+    elementwise on the ``[S]`` rows: XLA's CPU code is several times slower on ``[S, K]``
+    planes reduced over a short minor axis.
     """
     if not isinstance(a, (list, tuple)):
         a = [a[:, k] for k in range(3)]
         b = [b[:, k] for k in range(3)]
+    return _clearances(a, b, scene, None)[0]
+
+
+def chain_clearance(pts, scene: Scene) -> tuple[jax.Array, jax.Array]:
+    """``(segments [M-1], points [M])`` for the polyline through the rows ``pts`` (3 x ``[M]``):
+    :func:`segment_clearance` of every segment ``pts[t-1] -> pts[t]`` and the same certified
+    bound at every point (a zero-length segment), in one pass over the obstacles."""
+    return _clearances([r[:-1] for r in pts], [r[1:] for r in pts], scene, pts)
+
+
+def _clearances(a, b, scene: Scene, pts):
     dt = a[0].dtype
     ab = [v - u for u, v in zip(a, b)]
-    best = jnp.full(a[0].shape, jnp.asarray(1e30, dt), dt)
+    big = jnp.asarray(1e30, dt)
+    best = jnp.full(a[0].shape, big, dt)
+    pbest = None if pts is None else jnp.full(pts[0].shape, big, dt)
+
+    def both(mask, acc, seg, pt):
+        s_acc, p_acc = acc
+        s_acc = jnp.where(mask, jnp.minimum(s_acc, seg), s_acc)
+        if pt is not None:
+            p_acc = jnp.where(mask, jnp.minimum(p_acc, pt), p_acc)
+        return s_acc, p_acc
+
     if scene.spheres.shape[0]:
         sph = scene.spheres.astype(dt)
         inv = _inverse_square(ab)
 
         def sphere(k, acc):
             d = _segment_ball_distance(a, ab, inv, sph[k, :3], sph[k, 3])
-            return jnp.where(scene.sphere_mask[k], jnp.minimum(acc, d), acc)
+            q = (None if pts is None else
+                 safe_norm_rows([sph[k, i] - pts[i] for i in range(3)]) - sph[k, 3])
+            return both(scene.sphere_mask[k], acc, d, q)
 
-        best = jax.lax.fori_loop(0, sph.shape[0], sphere, best)
+        best, pbest = jax.lax.fori_loop(0, sph.shape[0], sphere, (best, pbest))
     if scene.cylinders.shape[0]:
         cyl = scene.cylinders.astype(dt)
         inv = _inverse_square(ab[:2])
@@ -293,17 +334,70 @@ def segment_clearance(a, b, scene: Scene) -> jax.Array:
         def cylinder(k, acc):
             q = _segment_ball_distance(a[:2], ab[:2], inv, cyl[k, :2], cyl[k, 4])
             w = jnp.maximum(cyl[k, 2] - zhi, zlo - cyl[k, 3])
-            return jnp.where(scene.cylinder_mask[k], jnp.minimum(acc, jnp.maximum(q, w)), acc)
+            pq = None
+            if pts is not None:
+                pr = safe_norm_rows([cyl[k, i] - pts[i] for i in range(2)]) - cyl[k, 4]
+                pq = jnp.maximum(pr, jnp.maximum(cyl[k, 2] - pts[2], pts[2] - cyl[k, 3]))
+            return both(scene.cylinder_mask[k], acc, jnp.maximum(q, w), pq)
 
-        best = jax.lax.fori_loop(0, cyl.shape[0], cylinder, best)
+        best, pbest = jax.lax.fori_loop(0, cyl.shape[0], cylinder, (best, pbest))
     if scene.has_terrain:
         t = jax.tree_util.tree_map(lambda v: v.astype(dt) if v.dtype != jnp.bool_ else v,
                                    scene.terrain)
-        ca = a[2] - ground_height(t, a[0], a[1])
-        cb = b[2] - ground_height(t, b[0], b[1])
-        slack = jnp.abs(ab[2]) + terrain_slope_bound(a, ab, t) * safe_norm_rows(ab[:2])
-        best = jnp.minimum(best, 0.5 * (ca + cb - slack))
-    return best
+        if pts is None:
+            ca = a[2] - ground_height(t, a[0], a[1])
+            cb = b[2] - ground_height(t, b[0], b[1])
+        else:
+            gap = pts[2] - ground_height(t, pts[0], pts[1])
+            ca, cb = gap[:-1], gap[1:]
+            zero = [jnp.zeros_like(v) for v in pts]
+            pbest = jnp.minimum(pbest, _distance_from_gap(gap, pts, zero, t))
+        best = jnp.minimum(best, terrain_clearance(a, ab, ca, cb, t))
+    return best, pbest
+
+
+def terrain_clearance(a, ab, ca, cb, terrain) -> jax.Array:
+    """Certified lower bound ``[S]`` of the Euclidean distance from every point of the segments
+    ``a + s ab`` (rows) to the terrain surface, from the vertical gaps ``ca``, ``cb`` at the
+    ends (``z - ground(x, y)``).
+
+    1. Vertical gap: with L_0 a slope bound over the segment (:func:`terrain_slope_bound`)
+       and l = L_0 |dxy|, ground(xy(s)) <= ground_a + s l and <= ground_b + (1 - s) l, so
+       g(s) = z(s) - ground(xy(s)) >= max(c_a + s (dz - l), c_b - (1 - s) (dz + l)). When
+       l > |dz| the two lines cross at s* = (c_a - c_b + dz + l) / 2 l (in [0, 1]) and
+       ``g_lo = c_a + s* (dz - l)``; otherwise the larger line's minimum is an end's,
+       ``g_lo = min(c_a, c_b)``. (This is at least the symmetric
+       ``(c_a + c_b - |dz| - l) / 2``, equal to it when dz = 0.)
+    2. Vertical -> Euclidean: let p be a point of the segment with gap g >= g_lo >= 0, R >= 0,
+       and L a bound of |grad ground| over the horizontal disc of radius R around p_xy. A
+       surface point q = (q_xy, ground(q_xy)) at horizontal distance r = |q_xy - p_xy| < R has
+       ground(q_xy) <= ground(p_xy) + L r, so its height below p is >= g - L r and
+       ``|p - q|^2 >= r^2 + max(g - L r, 0)^2 >= g^2 / (1 + L^2)`` (the minimum over r, at
+       r = g L / (1 + L^2)); a surface point with r >= R is at least R away. So
+       ``dist(p) >= min(R, g / sqrt(1 + L^2))``. (Points of the solid below the ground are no
+       nearer than its surface.)
+    3. R = g_lo (which loses nothing: g_lo / sqrt(1 + L^2) <= g_lo = R) and L = L_R, the slope
+       bound within reach g_lo of the segment: ``clearance = g_lo / sqrt(1 + L_R^2)``.
+
+    The reach is the gap bound itself, so no cap is needed: a larger gap only widens the
+    neighbourhood over which L_R is taken (looser, never wrong), and ground far from the
+    segment enters only through a distance it cannot be nearer than. A negative g_lo (the
+    segment may touch the ground) is returned as it is (not divided: the value stays below the
+    vertical gap everywhere, continuous at 0): a collision, never a certified distance. The same formula with ``ab = 0`` bounds one point's distance.
+    """
+    dz = ab[2]
+    rise = terrain_slope_bound(a, ab, terrain) * safe_norm_rows(ab[:2])      # l
+    valley = rise > jnp.abs(dz)
+    s = (ca - cb + dz + rise) / jnp.where(valley, 2.0 * rise, 1.0)
+    ends = jnp.minimum(ca, cb)
+    g_lo = jnp.minimum(jnp.where(valley, ca + s * (dz - rise), ends), ends)
+    return _distance_from_gap(g_lo, a, ab, terrain)
+
+
+def _distance_from_gap(g, a, ab, terrain):
+    """``g / sqrt(1 + L^2)`` with L the slope bound within reach g of the segments (g <= 0: g)."""
+    lip = terrain_slope_bound(a, ab, terrain, reach=jnp.maximum(g, 0.0))
+    return jnp.where(g > 0, g / jnp.sqrt(1.0 + lip * lip), g)
 
 
 def terrain_slope_bound(a, ab, terrain, reach=0.0) -> jax.Array:
@@ -374,24 +468,38 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
     seg = [v - u for u, v in zip(a, b)]
     seg_len = safe_norm_rows(seg)
     horiz = safe_norm_rows(seg[:2])
-    clear = segment_clearance(a, b, scene)
+    clear, pclear = chain_clearance(pts, scene)                      # [M-1], [M]
     safety = scene.safety_radius.astype(dt)
     lower = scene.lower.astype(dt)
     upper = scene.upper.astype(dt)
     diag = safe_norm(upper - lower)
     nd = scene.ndim
 
-    threat = jnp.sum(_threat(seg_len, clear, p.d_min))               # F1 (5.5)
+    # F1 (5.5): q(d) per unit length at every sample, trapezoid rule along the arc length
+    q = _threat(jnp.ones_like(pclear), pclear, p.d_min)
+    threat = jnp.sum(0.5 * (q[:-1] + q[1:]) * seg_len)
     length = jnp.sum(seg_len)                                        # F2 (5.5)
     # Each constraint twice: judged at its limit (reported, `feasible`) and, for the penalty,
     # at the limit tightened by `margin`, so that a path the optimiser left exactly on a
     # limit cannot turn infeasible from a rounding difference between two compiled programs.
+    # Every violation is integrated along the arc length (depth x length): the same path gives
+    # the same measure whatever num_samples (module docstring).
     m = p.margin
-    collision = jnp.sum(jnp.maximum(safety - clear, 0.0))
-    collision_m = jnp.sum(jnp.maximum(safety + m - clear, 0.0))
+
+    def along(excess):  # trapezoid rule of a per-sample excess [M] along the arc length
+        return jnp.sum(0.5 * (excess[:-1] + excess[1:]) * seg_len)
+
+    def depth(mm):  # trapezoid of the samples' depths + what the segment bound adds between them
+        e_pt = jnp.maximum(safety + mm - pclear, 0.0)
+        e_seg = jnp.maximum(safety + mm - clear, 0.0)
+        inner = jnp.maximum(e_seg - jnp.maximum(e_pt[:-1], e_pt[1:]), 0.0)
+        return along(e_pt) + jnp.sum(inner * seg_len)
+
+    collision = depth(0.0)
+    collision_m = depth(m)
 
     def outside(lo, hi, vals, mm):
-        return jnp.sum(jnp.maximum(lo + mm - vals, 0.0) + jnp.maximum(vals - hi + mm, 0.0))
+        return along(jnp.maximum(lo + mm - vals, 0.0) + jnp.maximum(vals - hi + mm, 0.0))
 
     bounds = sum(outside(lower[k], upper[k], pts[k], 0.0) for k in range(nd))
     bounds_m = sum(outside(lower[k], upper[k], pts[k], m) for k in range(nd))
@@ -414,9 +522,16 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
         h1 = scene.altitude[1].astype(dt)
         z = pts[2]
         dz = seg[2]
-        phase = 2.0 * jnp.pi * (b[2] - h0) / (h1 - h0)
+        # section 5.5: F3 as the paper writes it, over path points with a length-consistent
+        # discretisation: its path points t are the curve points at the node parameters
+        # (start, waypoints, goal; `poly`, as for the turning angles), T = num_waypoints + 1
+        # terms dz_t^2 / (1 - cos(2 pi (z_t - H_min) / (H_max - H_min))), independent of
+        # num_samples (summed over the dense segments, it shrank like 1 / num_samples).
+        zt = poly[:, 2]
+        dzt = zt[1:] - zt[:-1]
+        phase = 2.0 * jnp.pi * (zt[1:] - h0) / (h1 - h0)
         denom = jnp.maximum(1.0 - jnp.cos(phase), ALTITUDE_FLOOR)   # the reading above: 1 - cos
-        altitude = jnp.sum(dz * dz / denom)                          # F3 (5.5)
+        altitude = jnp.sum(dzt * dzt / denom)                        # F3 (5.5)
         band = outside(h0, h1, z, 0.0)
         band_m = outside(h0, h1, z, m)
         # pitch (5.4): mu_t = atan2(|dz|, |dxy|) <= max_pitch  <=>  |dz| <= tan(max_pitch) |dxy|

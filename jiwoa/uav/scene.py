@@ -23,7 +23,10 @@ Kinds:
 
 Distances (used by ``jiwoa.uav.path``): a sphere's is exact; a capped vertical cylinder's is
 ``max(radial, vertical)`` excess, exact beside and above/below it and an *under*-estimate near
-its rims (conservative); the terrain's is the vertical clearance ``z - ground(x, y)``.
+its rims (conservative); the terrain's is a certified lower bound of the Euclidean distance
+to the ground surface, ``gap / sqrt(1 + L^2)`` with ``gap = z - ground(x, y)`` and L a bound of
+the ground's slope within reach ``gap`` (argument: ``jiwoa.uav.path.terrain_clearance``;
+:func:`host_clearance` computes the same bound for one point).
 
 Longer than 450 lines: about 390 lines of code for the four scene kinds' one pytree, its TOML
 parsing and validation, the seeded random obstacles and the host-side clearance used to check
@@ -497,10 +500,24 @@ def host_clearance(scene: Scene, p: np.ndarray) -> tuple[float, str]:
         tn = Terrain(*(np.asarray(getattr(t, f.name), dtype=np.float64)
                        if f.name != "peak_mask" else np.asarray(t.peak_mask)
                        for f in dataclasses.fields(Terrain)))
-        d = p[2] - float(ground_height(tn, p[0], p[1], xp=np))
+        d = _host_terrain_distance(tn, p)
         if d < best:
             best, what = d, "the terrain"
     return float(best), what
+
+
+def _host_terrain_distance(t: Terrain, p: np.ndarray) -> float:
+    """The certified lower bound of the distance from p to the ground that the path cost uses
+    (``jiwoa.uav.path.terrain_clearance`` of a zero-length segment), in NumPy float64: the
+    vertical gap g over sqrt(1 + L^2), L the slope bound within reach max(g, 0) of p."""
+    gap = p[2] - float(ground_height(t, p[0], p[1], xp=np))
+    lip = float(t.base_lipschitz)
+    for (px, py, h, sx, sy), on in zip(np.asarray(t.peaks), np.asarray(t.peak_mask)):
+        if on:
+            rho = max(math.hypot(p[0] - px, p[1] - py) - max(gap, 0.0), 0.0) / max(sx, sy)
+            g = rho * math.exp(-rho * rho) if rho >= 1 / math.sqrt(2) else 1 / math.sqrt(2 * math.e)
+            lip += 2.0 * abs(h) / min(sx, sy) * g
+    return gap / math.sqrt(1.0 + lip * lip) if gap > 0 else gap
 
 
 def scene_to_dict(scene: Scene) -> dict:

@@ -6,8 +6,12 @@ interpolating B-spline sample matrix of ``jiwoa.uav.spline`` (tested against sci
 the control-point spline here is built with scipy's ``BSpline.design_matrix``), and the
 scene's host-computed slope bound of the ground's sinusoids (``base_lipschitz``, a number of the
 scene, tested separately). The terrain clearance lowers the vertical clearance of both ends by
-a slope bound over the segment: the sinusoids' global bound plus, per Gaussian peak, the
-largest gradient the peak can have at the segment's nearest normalised radius.
+a slope bound over the segment (the sinusoids' global bound plus, per Gaussian peak, the
+largest gradient the peak can have at the segment's nearest normalised radius) to a bound g of
+the vertical gap, then divides it by sqrt(1 + L^2), L the slope bound within reach max(g, 0):
+a bound of the Euclidean distance. Threat, collision, band and bounds are integrated along the
+arc length (trapezoid rule at the samples; collision adds each segment's depth beyond its
+ends'); F3 is summed over the node polygon.
 
 Frames: ``perpendicular`` (offsets along the horizontal normal of the start-goal line, and in
 3-D along the vertical, from the evenly spaced points of that line), ``line`` (free offsets
@@ -126,7 +130,7 @@ def point_segment_distance(a, b, c):
     return np.linalg.norm(a + s[:, None] * ab - c, axis=-1)
 
 
-def slope_bound(a: np.ndarray, b: np.ndarray, sc: dict) -> np.ndarray:
+def slope_bound(a: np.ndarray, b: np.ndarray, sc: dict, reach=0.0) -> np.ndarray:
     """Upper bound of |grad ground| over each segment a[i] -> b[i] (horizontal parts used).
 
     A peak h exp(-(X/xs)^2 - (Y/ys)^2) has gradient 2 h e^{-rho^2} (X/xs^2, Y/ys^2), rho its
@@ -136,7 +140,8 @@ def slope_bound(a: np.ndarray, b: np.ndarray, sc: dict) -> np.ndarray:
     """
     out = np.full(len(a), sc["base_lipschitz"])
     for px, py, h, xs, ys in sc["peaks"]:
-        rho = point_segment_distance(a[:, :2], b[:, :2], np.array([px, py])) / max(xs, ys)
+        dist = point_segment_distance(a[:, :2], b[:, :2], np.array([px, py]))
+        rho = np.maximum(dist - reach, 0.0) / max(xs, ys)
         g = np.where(rho >= 1 / math.sqrt(2), rho * np.exp(-rho * rho),
                      1 / math.sqrt(2 * math.e))
         out = out + 2 * abs(h) / min(xs, ys) * g
@@ -158,7 +163,14 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, sc: dict) -> np.ndarray:
         cb = b[:, 2] - ground(sc, b[:, 0], b[:, 1])
         dz = np.abs(b[:, 2] - a[:, 2])
         dxy = np.linalg.norm(b[:, :2] - a[:, :2], axis=-1)
-        best = np.minimum(best, 0.5 * (ca + cb - dz - slope_bound(a, b, sc) * dxy))
+        dzs = b[:, 2] - a[:, 2]
+        rise = slope_bound(a, b, sc) * dxy
+        g = np.minimum(ca, cb)  # the lines c_a + s (dz - l), c_b - (1 - s) (dz + l) cross:
+        valley = rise > dz
+        s = (ca - cb + dzs + rise) / np.where(valley, 2 * rise, 1.0)
+        g = np.minimum(np.where(valley, ca + s * (dzs - rise), g), g)
+        lip = slope_bound(a, b, sc, reach=np.maximum(g, 0.0))
+        best = np.minimum(best, np.where(g > 0, g / np.sqrt(1.0 + lip * lip), g))
     return best
 
 
@@ -206,22 +218,33 @@ def evaluate(x, scene, params=None, num_waypoints=4, num_samples=32, frame="perp
     seg_len = np.linalg.norm(seg, axis=-1)
     horiz = np.linalg.norm(seg[:, :2], axis=-1)
     clear = segment_clearance(a, b, sc)
+    pclear = segment_clearance(pts, pts, sc)
     lower, upper = sc["lower"], sc["upper"]
     diag = float(np.linalg.norm(upper - lower))
     m = p["margin"]
     safety = sc["safety"]
     gaps, gaps_m = [], []  # signed distances of every constraint element to its limit
 
-    F1 = float(np.sum(threat(seg_len, clear, p["d_min"])))
+    q = threat(np.ones(len(pts)), pclear, p["d_min"])
+    F1 = float(np.sum(0.5 * (q[:-1] + q[1:]) * seg_len))
+
+    def along(e):
+        return float(np.sum(0.5 * (e[:-1] + e[1:]) * seg_len))
+
+    def depth(mm):
+        e_pt = np.maximum(safety + mm - pclear, 0.0)
+        e_seg = np.maximum(safety + mm - clear, 0.0)
+        return along(e_pt) + float(np.sum(np.maximum(e_seg - np.maximum(e_pt[:-1], e_pt[1:]),
+                                                      0.0) * seg_len))
     F2 = float(np.sum(seg_len))
 
-    collision = float(np.sum(np.maximum(safety - clear, 0.0)))
-    collision_m = float(np.sum(np.maximum(safety + m - clear, 0.0)))
+    collision = depth(0.0)
+    collision_m = depth(m)
     gaps.append(clear - safety)
     gaps_m.append(clear - safety - m)
 
     def outside(lo, hi, v, mm):
-        return float(np.sum(np.maximum(lo + mm - v, 0.0) + np.maximum(v - hi + mm, 0.0)))
+        return along(np.maximum(lo + mm - v, 0.0) + np.maximum(v - hi + mm, 0.0))
 
     bounds = sum(outside(lower[k], upper[k], pts[:, k], 0.0) for k in range(nd))
     bounds_m = sum(outside(lower[k], upper[k], pts[:, k], m) for k in range(nd))
@@ -242,8 +265,9 @@ def evaluate(x, scene, params=None, num_waypoints=4, num_samples=32, frame="perp
     if nd == 3:
         h0, h1 = sc["altitude"]
         dz = seg[:, 2]
-        denom = np.maximum(1.0 - np.cos(2 * np.pi * (b[:, 2] - h0) / (h1 - h0)), ALTITUDE_FLOOR)
-        F3 = float(np.sum(dz * dz / denom))
+        zt = poly[:, 2]  # F3 over the path points at the node parameters (T = n + 1 terms)
+        denom = np.maximum(1.0 - np.cos(2 * np.pi * (zt[1:] - h0) / (h1 - h0)), ALTITUDE_FLOOR)
+        F3 = float(np.sum((zt[1:] - zt[:-1]) ** 2 / denom))
         band = outside(h0, h1, pts[:, 2], 0.0)
         band_m = outside(h0, h1, pts[:, 2], m)
         for mm, gl in ((0.0, gaps), (m, gaps_m)):
