@@ -72,7 +72,8 @@ def main() -> None:
     a = planning.plan_astar(scene, config=PathConfig(8, 128, study.frame, study.spline),
                             cost=study.cost_params, cell=study.astar_cell,
                             margin=study.astar_margin)
-    print(f"astar: {a.run_s:.2f} s per plan (grid {planning.astar_grid_shape(scene, study.astar_cell)}"
+    spacing, _ = planning.astar_spacing(scene, study.astar_cell, study.cost_params.max_pitch)
+    print(f"astar: {a.run_s:.2f} s per plan (grid {planning.astar_grid_shape(scene, spacing)}"
           f", occupancy + search + scoring), compile {a.compile_s:.1f} s, found "
           f"{bool(a.found[0])}, feasible spline {bool(a.terms.feasible[0])}")
     if args.tasks:
