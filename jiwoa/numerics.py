@@ -48,23 +48,31 @@ def default_float_dtype() -> np.dtype:
     return np.dtype(jax.dtypes.canonicalize_dtype(np.float64))
 
 
+def _checked_float(dtype: Any, accepts: Any, accepted: str) -> np.dtype:
+    """The one rule behind both dtype functions: None -> :func:`default_float_dtype`; else a
+    dtype for which ``accepts(dt)`` holds (ValueError naming ``dtype`` and ``accepted``
+    otherwise), 64-bit only with JAX's x64 mode."""
+    if dtype is None:
+        return default_float_dtype()
+    try:
+        dt = np.dtype(jnp.dtype(dtype))
+    except TypeError as err:
+        raise ValueError(f"dtype must be {accepted}; got {dtype!r}") from err
+    if not accepts(dt):
+        raise ValueError(f"dtype must be {accepted}; got {dtype!r}")
+    if dt.itemsize == 8 and not jax.config.jax_enable_x64:
+        raise ValueError(_X64_MESSAGE)
+    return dt
+
+
 def resolve_dtype(dtype: Any = None) -> np.dtype:
     """Turn ``None``/"float32"/"float64"/a dtype into a numpy dtype JAX can honour.
 
     Raises ValueError when float64 is asked for but JAX runs without x64, instead of letting
     JAX silently truncate to float32.
     """
-    if dtype is None:
-        return default_float_dtype()
-    try:
-        dt = np.dtype(dtype)
-    except TypeError as err:
-        raise ValueError(f"dtype must be 'float32' or 'float64'; got {dtype!r}") from err
-    if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
-        raise ValueError(f"dtype must be 'float32' or 'float64'; got {dtype!r}")
-    if dt == np.float64 and not jax.config.jax_enable_x64:
-        raise ValueError(_X64_MESSAGE)
-    return dt
+    return _checked_float(dtype, lambda dt: dt in (np.dtype(np.float32), np.dtype(np.float64)),
+                          "'float32' or 'float64'")
 
 
 def float_dtype(dtype: Any = None) -> np.dtype:
@@ -74,17 +82,7 @@ def float_dtype(dtype: Any = None) -> np.dtype:
     bfloat16, float32, float64), float64 only with JAX's 64-bit mode. ValueError naming
     ``dtype`` and the accepted values otherwise.
     """
-    if dtype is None:
-        return default_float_dtype()
-    try:
-        dt = jnp.dtype(dtype)
-    except TypeError as err:
-        raise ValueError(f"dtype must be {_FLOATING}; got {dtype!r}") from err
-    if not jnp.issubdtype(dt, jnp.floating):
-        raise ValueError(f"dtype must be {_FLOATING}; got {dt}")
-    if dt.itemsize == 8 and not jax.config.jax_enable_x64:
-        raise ValueError(_X64_MESSAGE)
-    return dt
+    return _checked_float(dtype, lambda dt: jnp.issubdtype(dt, jnp.floating), _FLOATING)
 
 
 # ---------------------------------------------------------------------------------------------

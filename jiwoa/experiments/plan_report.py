@@ -104,14 +104,11 @@ def _reduction(ref: planning.PlanResult, other: planning.PlanResult, ref_s: dict
 
     The earlier definitions (mean feasible lengths, each planner's own convergence time) are
     kept as ``*_unpaired`` / ``*_own_convergence`` for comparison."""
-    lr = np.asarray(ref.terms.length, dtype=np.float64)
-    lo = np.asarray(other.terms.length, dtype=np.float64)
-    okr, oko = ref.success, other.success
-    n = max(lr.size, lo.size)
-    lr, lo = np.broadcast_to(lr, (n,)) if lr.size == 1 else lr, \
-        np.broadcast_to(lo, (n,)) if lo.size == 1 else lo
-    okr = np.broadcast_to(okr, (n,)) if okr.size == 1 else okr
-    oko = np.broadcast_to(oko, (n,)) if oko.size == 1 else oko
+    n = max(ref.num_trials, other.num_trials)
+    # trial i against trial i; a single plan (grid A*) stands against every trial
+    lr, lo, okr, oko = (np.broadcast_to(np.asarray(v), (n,)) for v in (
+        np.asarray(ref.terms.length, np.float64), np.asarray(other.terms.length, np.float64),
+        ref.success, other.success))
     both = okr & oko
     paired = (float(100.0 * np.mean((lo[both] - lr[both]) / lo[both])) if both.any()
               else None)
