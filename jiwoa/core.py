@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jiwoa import compilation, sharding
+from jiwoa import ask_tell, compilation, sharding
 from jiwoa.keys import (MAX_TRIALS, as_key, check_num_trials, is_int, sharded_trial_keys,
                         trial_key_data, trial_keys)
 from jiwoa.numerics import default_float_dtype, resolve_dtype
@@ -47,6 +47,7 @@ __all__ = [
     "resolve_dtype",
     "validate_bounds",
     "validate_problem",
+    "box_problem",
 ]
 
 # Populations larger than this are rejected: whale indices are drawn with 16-bit-half
@@ -94,6 +95,32 @@ def validate_bounds(lower: Any, upper: Any) -> tuple[np.ndarray, np.ndarray]:
             f"upper = {hi[i]}"
         )
     return lo, hi
+
+
+def box_problem(bounds: Any, fitness: Callable | None = None, name: str = "fun") -> "Problem":
+    """A :class:`Problem` from a sequence of ``(low, high)`` pairs, one per dimension.
+
+    ``fitness`` None gives a box whose fitness is never meant to be called (ask/tell).
+    Raises ValueError for anything but a non-empty sequence of finite, ordered pairs.
+    """
+    try:
+        pairs = [tuple(b) for b in bounds]
+    except TypeError as err:
+        raise ValueError("bounds must be a sequence of (low, high) pairs") from err
+    if not pairs or any(len(p) != 2 for p in pairs):
+        raise ValueError("bounds must be a non-empty sequence of (low, high) pairs")
+    try:
+        arr = np.asarray(pairs, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"bounds must hold numbers; got {bounds!r}") from err
+    lower, upper = validate_bounds(arr[:, 0], arr[:, 1])
+    return Problem(fitness=_no_fitness if fitness is None else fitness, lower=lower,
+                   upper=upper, name=name)
+
+
+def _no_fitness(x: jax.Array) -> jax.Array:
+    """The fitness of a box-only problem (ask/tell): values come from the caller."""
+    return jnp.sum(x) * jnp.nan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -249,6 +276,59 @@ class Optimizer:
 
     def step(self, key, state, problem, params):
         return self.step_fn(self.config, key, state, problem, params)
+
+    # -- ask/tell (jiwoa.ask_tell): the run driven from an outside loop
+
+    def start(self, key: Any, problem: Any, params: Any = None, *, trial: int = 0,
+              num_trials: int | None = None, dtype: Any = None) -> ask_tell.AskTellState:
+        """An ask/tell run before its initial population.
+
+        ``problem`` is a :class:`Problem` (its fitness is never called) or a sequence of
+        ``(low, high)`` bounds. One trial, trial ``trial`` of ``key`` (the numbers of trial
+        ``trial`` of :func:`run_trials`), or ``num_trials`` trials ``0..n-1`` as one batch.
+        """
+        if not isinstance(problem, Problem):
+            problem = box_problem(problem, name="ask/tell")
+        if not is_int(trial) or not 0 <= int(trial) < MAX_TRIALS:
+            raise ValueError(f"trial must be an integer in [0, {MAX_TRIALS}); got {trial!r}")
+        problem, params = prepare(self, problem, params, dtype)
+        if num_trials is None:
+            keys = trial_keys(key, int(trial) + 1)[int(trial)]
+        else:
+            keys = trial_keys(key, check_num_trials(num_trials))
+        return ask_tell.start_state(keys, problem, params, batched=num_trials is not None)
+
+    def ask(self, state: ask_tell.AskTellState):
+        """``(points, state)``: the points to evaluate next, ``[size, num_dims]`` (a batch:
+        ``[num_trials, size, num_dims]``). Jitted; see :mod:`jiwoa.ask_tell`."""
+        _check_ask_state(state)
+        return ask_tell.ask(self, state)
+
+    def tell(self, state: ask_tell.AskTellState, values: Any) -> ask_tell.AskTellState:
+        """The state after the values of the asked points (``[size]``, or
+        ``[num_trials, size]`` for a batch; NaN counts as +inf). Jitted."""
+        _check_ask_state(state)
+        sizes = ask_tell.site_sizes(self, state.problem, state.params, state.phase)
+        expected = ((state.key.shape[0],) if state.batched else ()) + (sizes[state.site],)
+        shape = tuple(np.shape(values))
+        if shape != expected:
+            raise ValueError(f"values must have shape {expected} (one per asked point); got "
+                             f"{shape}")
+        if not isinstance(values, jax.Array):
+            try:
+                values = np.asarray(values, dtype=np.float64)
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"values must be real numbers; got {values!r}") from err
+        elif not (jnp.issubdtype(values.dtype, jnp.floating)
+                  or jnp.issubdtype(values.dtype, jnp.integer)):
+            raise ValueError(f"values must be real numbers; got dtype {values.dtype}")
+        return ask_tell.tell(self, state, values)
+
+
+def _check_ask_state(state: Any) -> None:
+    if not isinstance(state, ask_tell.AskTellState):
+        raise TypeError("state must come from Optimizer.start (an AskTellState); got "
+                        f"{type(state).__name__}")
 
 
 def validate_counts(population_size: Any, num_steps: Any) -> None:

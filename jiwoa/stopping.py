@@ -1,0 +1,342 @@
+"""Stopping rules, callbacks and progress: a batched run in compiled chunks of steps.
+
+:func:`run_until` runs the same trials as :func:`jiwoa.run_trials` (trial ``i`` keyed by
+``fold_in(key, i)``, step ``t`` by ``fold_in(steps_key, t)``) as a host loop over compiled
+chunks of ``chunk_steps`` steps. Each trial stops on its own rule:
+
+* ``target``: once its best-so-far is <= target (checked after the initial population too);
+* ``max_evals``: before a step whose evaluations would take it past the budget (the step's
+  count is known from the algorithm's evaluation sites, :func:`jiwoa.ask_tell.site_sizes`), so
+  ``num_evals <= max_evals`` always; a budget below the initial population is refused;
+* ``stall``: ``(k, tol)``, once k steps have passed since its best last improved by more than
+  ``tol`` (absolute): with ``tol = 0`` any strict improvement resets the count;
+
+and the whole batch stops (every trial still running) on
+
+* ``max_time``: seconds of wall time, checked on the host between chunks (compilation of the
+  first chunk counts: it is time the caller waits);
+* ``callback(step, best)``: called between chunks with the steps done and the best-so-far of
+  every trial (NumPy, ``[num_trials]``); returning True stops the run.
+
+A stopped trial is frozen: its state is no longer replaced by its step's (the batch still
+computes the step, since the trials run in lock step, and discards it), its curve repeats its
+final best, and its ``trace.info`` entries after the stop are NaN (floats), 0 (integers) or
+False. A trial that no rule stops is bit for bit the trial of :func:`jiwoa.run_trials` at the
+same compile level (tested), and a stopped one equals that run's trial at its stop step.
+
+``STOP_REASONS[k]`` names the code ``stop.reason`` records per trial, with ``stop.step`` (steps
+taken) and ``stop.evals`` (evaluations used).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from jiwoa import ask_tell, compilation, sharding
+from jiwoa.core import Optimizer, Problem, Trace, batch_work, prepare
+from jiwoa.keys import is_int, sharded_trial_keys
+
+__all__ = ["StopRules", "Stop", "STOP_REASONS", "run_until", "stop_messages"]
+
+STOP_REASONS = ("num_steps", "target", "max_evals", "stall", "max_time", "callback")
+_STEPS, _TARGET, _EVALS, _STALL, _TIME, _CALLBACK = range(6)
+
+
+@dataclasses.dataclass(frozen=True)
+class StopRules:
+    """The stopping rules of a run (each None: not used). See the module docstring."""
+
+    target: float | None = None
+    max_evals: int | None = None
+    max_time: float | None = None
+    stall: tuple[int, float] | None = None
+
+    def __post_init__(self):
+        if self.target is not None and (isinstance(self.target, bool) or not isinstance(
+                self.target, (int, float, np.integer, np.floating)) or math.isnan(self.target)):
+            raise ValueError(f"target must be a number (a value of the objective); got "
+                             f"{self.target!r}")
+        if self.max_evals is not None and (not is_int(self.max_evals) or self.max_evals < 1):
+            raise ValueError(f"max_evals must be an integer >= 1; got {self.max_evals!r}")
+        if self.max_time is not None and (isinstance(self.max_time, bool) or not isinstance(
+                self.max_time, (int, float, np.integer, np.floating))
+                or not 0 < self.max_time < math.inf):
+            raise ValueError(f"max_time must be a number of seconds in (0, inf); got "
+                             f"{self.max_time!r}")
+        if self.stall is not None:
+            ok = (isinstance(self.stall, (tuple, list)) and len(self.stall) == 2
+                  and is_int(self.stall[0]) and self.stall[0] >= 1
+                  and isinstance(self.stall[1], (int, float, np.integer, np.floating))
+                  and not isinstance(self.stall[1], bool)
+                  and 0 <= self.stall[1] < math.inf)
+            if not ok:
+                raise ValueError("stall must be (steps, tol): an integer number of steps >= 1 "
+                                 f"and a finite tolerance >= 0; got {self.stall!r}")
+            object.__setattr__(self, "stall", (int(self.stall[0]), float(self.stall[1])))
+
+    @property
+    def any(self) -> bool:
+        return any(v is not None for v in (self.target, self.max_evals, self.max_time,
+                                            self.stall))
+
+    @property
+    def flags(self) -> tuple[bool, bool, bool]:
+        """Which per-trial rules the compiled chunk checks (static)."""
+        return (self.target is not None, self.max_evals is not None, self.stall is not None)
+
+    def values(self, dtype) -> tuple:
+        """The dynamic values of the per-trial rules (a change never recompiles)."""
+        steps, tol = self.stall if self.stall is not None else (1, 0.0)
+        return (np.asarray(0.0 if self.target is None else self.target, dtype),
+                np.asarray(0 if self.max_evals is None else self.max_evals, np.int32),
+                np.asarray(steps, np.int32), np.asarray(tol, dtype))
+
+
+class Stop(NamedTuple):
+    """Per trial: stopped yet, why (``STOP_REASONS``), at which step, after how many evaluations;
+    and the stall rule's reference best and the step of its last improvement."""
+
+    stopped: Any
+    reason: Any
+    step: Any
+    evals: Any
+    ref_best: Any
+    since: Any
+
+
+def _start_one(optimizer, flags, key, problem, params, values):
+    has_target, has_evals, _ = flags
+    init_key, _ = jax.random.split(key)
+    state = optimizer.init(init_key, problem, params)
+    target = values[0]
+    hit = state.best_fitness <= target if has_target else jnp.asarray(False)
+    stop = Stop(stopped=hit, reason=jnp.where(hit, _TARGET, _STEPS).astype(jnp.int32),
+                step=jnp.asarray(0, jnp.int32), evals=state.num_evals,
+                ref_best=state.best_fitness, since=jnp.asarray(0, jnp.int32))
+    return state, stop
+
+
+def _freeze(active, new, old):
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, old)
+
+
+def _blank(leaf):
+    if jnp.issubdtype(leaf.dtype, jnp.floating):
+        return jnp.full_like(leaf, jnp.nan)
+    return jnp.zeros_like(leaf)
+
+
+def _chunk_one(optimizer, num_steps_chunk, flags, per_step, key, state, stop, t0, problem,
+               params, values):
+    has_target, has_evals, has_stall = flags
+    target, max_evals, stall_steps, stall_tol = values
+    _, steps_key = jax.random.split(key)
+
+    def body(carry, t):
+        state, stop = carry
+        in_range = t < optimizer.num_steps
+        budget_ok = ((state.num_evals + per_step <= max_evals) if has_evals
+                     else jnp.ones((), bool))
+        out_of_budget = ~stop.stopped & in_range & ~budget_ok
+        active = ~stop.stopped & in_range & budget_ok
+        new, info = optimizer.step(jax.random.fold_in(steps_key, t), state, problem, params)
+        state = _freeze(active, new, state)
+        best = state.best_fitness
+        done = t + 1
+        hit = active & (best <= target) if has_target else jnp.zeros((), bool)
+        if has_stall:
+            better = active & (stop.ref_best - best > stall_tol)
+            ref_best = jnp.where(better, best, stop.ref_best)
+            since = jnp.where(better, done, stop.since)
+            stalled = active & ~hit & (done - since >= stall_steps)
+        else:
+            ref_best, since, stalled = stop.ref_best, stop.since, jnp.zeros((), bool)
+        reason = jnp.where(hit, _TARGET, jnp.where(stalled, _STALL, jnp.where(
+            out_of_budget, _EVALS, stop.reason))).astype(jnp.int32)
+        newly = hit | stalled | out_of_budget
+        stop = Stop(stopped=stop.stopped | newly, reason=reason,
+                    step=jnp.where(active, done, stop.step).astype(jnp.int32),
+                    evals=state.num_evals, ref_best=ref_best, since=since)
+        info = jax.tree_util.tree_map(lambda a: jnp.where(active, a, _blank(a)), info)
+        return (state, stop), (best, info)
+
+    ts = t0 + jnp.arange(num_steps_chunk, dtype=jnp.int32)
+    (state, stop), (curve, info) = lax.scan(body, (state, stop), ts)
+    return state, stop, curve, info
+
+
+def _start_batch(optimizer, flags, keys, problem, params, values):
+    return jax.vmap(_start_one, in_axes=(None, None, 0, None, None, None))(
+        optimizer, flags, keys, problem, params, values)
+
+
+def _chunk_batch(optimizer, num_steps_chunk, flags, per_step, keys, state, stop, t0, problem,
+                 params, values):
+    return jax.vmap(_chunk_one, in_axes=(None, None, None, None, 0, 0, 0, None, None, None,
+                                         None))(
+        optimizer, num_steps_chunk, flags, per_step, keys, state, stop, t0, problem, params,
+        values)
+
+
+_start_program = compilation.Program(_start_batch, static_argnums=(0, 1), name="run_until_init")
+_chunk_program = compilation.Program(_chunk_batch, static_argnums=(0, 1, 2, 3),
+                                     name="run_until_chunk")
+
+
+def default_chunk(num_steps: int, rules: StopRules, callback, progress) -> int:
+    """Steps per compiled chunk: about 20 chunks a run when time, a callback or a progress bar
+    is watched (their resolution), else about 8 (an early exit when every trial has stopped)."""
+    pieces = 20 if (rules.max_time is not None or callback is not None or progress) else 8
+    return max(1, math.ceil(num_steps / pieces))
+
+
+class _Progress:
+    """A one-line progress bar on stderr (redrawn in place on a terminal)."""
+
+    def __init__(self, label: str, total: int, enabled: bool):
+        self.label, self.total, self.enabled = label, total, enabled
+        self.start = time.perf_counter()
+        self.tty = enabled and sys.stderr.isatty()
+
+    def update(self, step: int, best: np.ndarray, running: int, final: bool = False):
+        if not self.enabled:
+            return
+        width = 24
+        filled = int(round(width * step / max(self.total, 1)))
+        finite = best[np.isfinite(best)]
+        best_text = f"{finite.min():.6g}" if finite.size else "inf"
+        line = (f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {step}/{self.total} "
+                f"steps  best {best_text}  running {running}  "
+                f"{time.perf_counter() - self.start:.1f} s")
+        if self.tty:
+            sys.stderr.write("\r" + line + ("\n" if final else ""))
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+
+def run_until(optimizer: Optimizer, key: Any, problem: Problem, params: Any = None, *,
+              num_trials: int, rules: StopRules = StopRules(), callback: Callable | None = None,
+              progress: bool = False, chunk_steps: int | None = None, dtype: Any = None,
+              devices: Any = None, compile: str = "auto"):
+    """:func:`jiwoa.run_trials` with stopping rules, a callback and a progress bar.
+
+    Returns ``(final_state, trace, stop)``: the trial axis leads every leaf; ``trace.curve`` is
+    ``[num_trials, num_steps + 1]`` whatever the stops (a stopped trial's curve repeats its
+    final best); ``stop`` is a :class:`Stop` of NumPy arrays.
+    """
+    if not isinstance(rules, StopRules):
+        raise TypeError(f"rules must be a StopRules; got {type(rules).__name__}")
+    if callback is not None and not callable(callback):
+        raise TypeError(f"callback must be callable; got {type(callback).__name__}")
+    compilation.check_mode(compile)
+    keys = sharded_trial_keys(key, num_trials, devices)
+    problem, params = prepare(optimizer, problem, params, dtype)
+    total = optimizer.num_steps
+    if chunk_steps is None:
+        chunk_steps = default_chunk(total, rules, callback, progress)
+    if not is_int(chunk_steps) or not 1 <= chunk_steps <= total:
+        raise ValueError(f"chunk_steps must be an integer in [1, num_steps = {total}]; got "
+                         f"{chunk_steps!r}")
+    per_step = sum(ask_tell.site_sizes(optimizer, problem, params, "step"))
+    initial = sum(ask_tell.site_sizes(optimizer, problem, params, "init"))
+    if rules.max_evals is not None and rules.max_evals < initial:
+        raise ValueError(f"max_evals must be >= the {initial} evaluations of the initial "
+                         f"population of {optimizer.name}; got {rules.max_evals}")
+    values = rules.values(problem.dtype)
+    level = compilation.choose_level(compile, "population",
+                                     batch_work(optimizer, problem, keys.shape[0]))
+    bar = _Progress(optimizer.name, total, progress)
+    began = time.perf_counter()
+    state, stop = _start_program(level, optimizer, rules.flags, keys, problem, params, values)
+    curves, infos = [np.asarray(state.best_fitness)[:, None]], []
+    done, halted = 0, None
+    while done < total and not bool(np.all(np.asarray(stop.stopped))):
+        state, stop, curve, info = _chunk_program(
+            level, optimizer, chunk_steps, rules.flags, per_step, keys, state, stop,
+            np.int32(done), problem, params, values)
+        done = min(done + chunk_steps, total)
+        curves.append(np.asarray(curve))
+        infos.append(jax.tree_util.tree_map(np.asarray, info))
+        best = np.asarray(state.best_fitness)
+        running = int(np.sum(~np.asarray(stop.stopped)))
+        bar.update(done, best[:num_trials], running, final=done >= total)
+        if done >= total or running == 0:
+            break
+        if rules.max_time is not None and time.perf_counter() - began >= rules.max_time:
+            halted = _TIME
+            break
+        if callback is not None and callback(done, best[:num_trials]):
+            halted = _CALLBACK
+            break
+    if bar.enabled and (done < total):
+        bar.update(done, np.asarray(state.best_fitness)[:num_trials], 0, final=True)
+    stop = Stop(*(np.asarray(x) for x in stop))
+    if halted is not None:
+        running = ~stop.stopped
+        stop = stop._replace(stopped=stop.stopped | running,
+                             reason=np.where(running, halted, stop.reason).astype(np.int32))
+    curve = np.concatenate(curves, axis=1)[:, :total + 1]
+    if curve.shape[1] < total + 1:   # every trial stopped early: its final best repeats
+        pad = np.repeat(curve[:, -1:], total + 1 - curve.shape[1], axis=1)
+        curve = np.concatenate([curve, pad], axis=1)
+    info = _stack_info(optimizer, problem, params, infos, total, keys.shape[0])
+    trace = Trace(curve=curve, info=info)
+    state = jax.tree_util.tree_map(np.asarray, state)
+    return (sharding.take(state, num_trials), sharding.take(trace, num_trials),
+            sharding.take(stop, num_trials))
+
+
+def _stack_info(optimizer, problem, params, infos, total, num_rows):
+    """The chunks' infos as ``[rows, num_steps]`` leaves (steps never run: blank)."""
+    if infos:
+        info = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=1), *infos)
+        info = jax.tree_util.tree_map(lambda a: a[:, :total], info)
+    else:
+        info = None
+    have = 0 if info is None else jax.tree_util.tree_leaves(info)[0].shape[1]
+    if have == total:
+        return info
+    shapes = jax.eval_shape(lambda k, p: optimizer.step(k, optimizer.init(k, problem, p), problem,
+                                                        p)[1], jax.random.key(0), params)
+
+    def blank(spec, got=None):
+        fill = (np.nan if np.issubdtype(spec.dtype, np.floating) else 0)
+        pad = np.full((num_rows, total - have) + spec.shape, fill, spec.dtype)
+        return pad if got is None else np.concatenate([got, pad], axis=1)
+
+    if info is None:
+        return jax.tree_util.tree_map(blank, shapes)
+    return jax.tree_util.tree_map(blank, shapes, info)
+
+
+def stop_messages(stop: Stop, rules: StopRules, total: int) -> list[str]:
+    """A sentence per trial saying why and when it stopped."""
+    out = []
+    for reason, step, evals in zip(np.ravel(stop.reason), np.ravel(stop.step),
+                                   np.ravel(stop.evals)):
+        name = STOP_REASONS[int(reason)]
+        where = f"after {int(step)} steps ({int(evals)} evaluations)"
+        if name == "num_steps":
+            out.append(f"num_steps reached: {total} steps ({int(evals)} evaluations)")
+        elif name == "target":
+            out.append(f"target {rules.target:g} reached {where}")
+        elif name == "max_evals":
+            out.append(f"evaluation budget max_evals = {rules.max_evals} reached {where}")
+        elif name == "stall":
+            k, tol = rules.stall
+            out.append(f"stalled: no improvement > {tol:g} in {k} steps, {where}")
+        elif name == "max_time":
+            out.append(f"time limit max_time = {rules.max_time:g} s reached {where}")
+        else:
+            out.append(f"stopped by the callback {where}")
+    return out
