@@ -21,8 +21,11 @@ and the whole batch stops (every trial still running) on
 A stopped trial is frozen: its state is no longer replaced by its step's (the batch still
 computes the step, since the trials run in lock step, and discards it), its curve repeats its
 final best, and its ``trace.info`` entries after the stop are NaN (floats), 0 (integers) or
-False. A trial that no rule stops is bit for bit the trial of :func:`jiwoa.run_trials` at the
-same compile level (tested), and a stopped one equals that run's trial at its stop step.
+False. Every rule is checked in one compiled chunk whichever are on (the rules' settings are
+dynamic values), so a trial's numbers up to its stop are those of the same trial run with no
+rule, bit for bit (tested): a rule only decides when it stops. Against :func:`jiwoa.run_trials`
+(one ``lax.scan`` of all the steps, another program) the trials agree to float rounding: XLA
+may fuse a step differently in the two programs (an ulp here and there; tested to 1e-6).
 
 ``STOP_REASONS[k]`` names the code ``stop.reason`` records per trial, with ``stop.step`` (steps
 taken) and ``stop.evals`` (evaluations used).
@@ -88,15 +91,15 @@ class StopRules:
         return any(v is not None for v in (self.target, self.max_evals, self.max_time,
                                             self.stall))
 
-    @property
-    def flags(self) -> tuple[bool, bool, bool]:
-        """Which per-trial rules the compiled chunk checks (static)."""
-        return (self.target is not None, self.max_evals is not None, self.stall is not None)
-
     def values(self, dtype) -> tuple:
-        """The dynamic values of the per-trial rules (a change never recompiles)."""
+        """The per-trial rules as dynamic values: which are on, and their settings. Every rule
+        is always checked (an unused one never fires), so that one compiled chunk serves every
+        set of rules: a run's numbers do not depend on which rules are on, only on when they
+        fire."""
         steps, tol = self.stall if self.stall is not None else (1, 0.0)
-        return (np.asarray(0.0 if self.target is None else self.target, dtype),
+        return (np.asarray([self.target is not None, self.max_evals is not None,
+                            self.stall is not None]),
+                np.asarray(0.0 if self.target is None else self.target, dtype),
                 np.asarray(0 if self.max_evals is None else self.max_evals, np.int32),
                 np.asarray(steps, np.int32), np.asarray(tol, dtype))
 
@@ -113,12 +116,11 @@ class Stop(NamedTuple):
     since: Any
 
 
-def _start_one(optimizer, flags, key, problem, params, values):
-    has_target, has_evals, _ = flags
+def _start_one(optimizer, key, problem, params, values):
+    on, target = values[0], values[1]
     init_key, _ = jax.random.split(key)
     state = optimizer.init(init_key, problem, params)
-    target = values[0]
-    hit = state.best_fitness <= target if has_target else jnp.asarray(False)
+    hit = on[0] & (state.best_fitness <= target)
     stop = Stop(stopped=hit, reason=jnp.where(hit, _TARGET, _STEPS).astype(jnp.int32),
                 step=jnp.asarray(0, jnp.int32), evals=state.num_evals,
                 ref_best=state.best_fitness, since=jnp.asarray(0, jnp.int32))
@@ -135,31 +137,26 @@ def _blank(leaf):
     return jnp.zeros_like(leaf)
 
 
-def _chunk_one(optimizer, num_steps_chunk, flags, per_step, key, state, stop, t0, problem,
-               params, values):
-    has_target, has_evals, has_stall = flags
-    target, max_evals, stall_steps, stall_tol = values
+def _chunk_one(optimizer, num_steps_chunk, per_step, key, state, stop, t0, problem, params,
+               values):
+    on, target, max_evals, stall_steps, stall_tol = values
     _, steps_key = jax.random.split(key)
 
     def body(carry, t):
         state, stop = carry
         in_range = t < optimizer.num_steps
-        budget_ok = ((state.num_evals + per_step <= max_evals) if has_evals
-                     else jnp.ones((), bool))
+        budget_ok = ~on[1] | (state.num_evals + per_step <= max_evals)
         out_of_budget = ~stop.stopped & in_range & ~budget_ok
         active = ~stop.stopped & in_range & budget_ok
         new, info = optimizer.step(jax.random.fold_in(steps_key, t), state, problem, params)
         state = _freeze(active, new, state)
         best = state.best_fitness
         done = t + 1
-        hit = active & (best <= target) if has_target else jnp.zeros((), bool)
-        if has_stall:
-            better = active & (stop.ref_best - best > stall_tol)
-            ref_best = jnp.where(better, best, stop.ref_best)
-            since = jnp.where(better, done, stop.since)
-            stalled = active & ~hit & (done - since >= stall_steps)
-        else:
-            ref_best, since, stalled = stop.ref_best, stop.since, jnp.zeros((), bool)
+        hit = active & on[0] & (best <= target)
+        better = active & (stop.ref_best - best > stall_tol)
+        ref_best = jnp.where(better, best, stop.ref_best)
+        since = jnp.where(better, done, stop.since)
+        stalled = active & on[2] & ~hit & (done - since >= stall_steps)
         reason = jnp.where(hit, _TARGET, jnp.where(stalled, _STALL, jnp.where(
             out_of_budget, _EVALS, stop.reason))).astype(jnp.int32)
         newly = hit | stalled | out_of_budget
@@ -174,21 +171,19 @@ def _chunk_one(optimizer, num_steps_chunk, flags, per_step, key, state, stop, t0
     return state, stop, curve, info
 
 
-def _start_batch(optimizer, flags, keys, problem, params, values):
-    return jax.vmap(_start_one, in_axes=(None, None, 0, None, None, None))(
-        optimizer, flags, keys, problem, params, values)
+def _start_batch(optimizer, keys, problem, params, values):
+    return jax.vmap(_start_one, in_axes=(None, 0, None, None, None))(
+        optimizer, keys, problem, params, values)
 
 
-def _chunk_batch(optimizer, num_steps_chunk, flags, per_step, keys, state, stop, t0, problem,
-                 params, values):
-    return jax.vmap(_chunk_one, in_axes=(None, None, None, None, 0, 0, 0, None, None, None,
-                                         None))(
-        optimizer, num_steps_chunk, flags, per_step, keys, state, stop, t0, problem, params,
-        values)
+def _chunk_batch(optimizer, num_steps_chunk, per_step, keys, state, stop, t0, problem, params,
+                 values):
+    return jax.vmap(_chunk_one, in_axes=(None, None, None, 0, 0, 0, None, None, None, None))(
+        optimizer, num_steps_chunk, per_step, keys, state, stop, t0, problem, params, values)
 
 
-_start_program = compilation.Program(_start_batch, static_argnums=(0, 1), name="run_until_init")
-_chunk_program = compilation.Program(_chunk_batch, static_argnums=(0, 1, 2, 3),
+_start_program = compilation.Program(_start_batch, static_argnums=0, name="run_until_init")
+_chunk_program = compilation.Program(_chunk_batch, static_argnums=(0, 1, 2),
                                      name="run_until_chunk")
 
 
@@ -257,13 +252,13 @@ def run_until(optimizer: Optimizer, key: Any, problem: Problem, params: Any = No
                                      batch_work(optimizer, problem, keys.shape[0]))
     bar = _Progress(optimizer.name, total, progress)
     began = time.perf_counter()
-    state, stop = _start_program(level, optimizer, rules.flags, keys, problem, params, values)
+    state, stop = _start_program(level, optimizer, keys, problem, params, values)
     curves, infos = [np.asarray(state.best_fitness)[:, None]], []
     done, halted = 0, None
     while done < total and not bool(np.all(np.asarray(stop.stopped))):
         state, stop, curve, info = _chunk_program(
-            level, optimizer, chunk_steps, rules.flags, per_step, keys, state, stop,
-            np.int32(done), problem, params, values)
+            level, optimizer, chunk_steps, per_step, keys, state, stop, np.int32(done), problem,
+            params, values)
         done = min(done + chunk_steps, total)
         curves.append(np.asarray(curve))
         infos.append(jax.tree_util.tree_map(np.asarray, info))
