@@ -100,8 +100,11 @@ def test_fitness_that_cannot_be_traced_raises_type_error():
     def numpy_only(x):
         return float(np.sum(np.asarray(x) ** 2))
 
-    _no_compile(lambda: pytest.raises(TypeError, jiwoa.minimize, numpy_only, BOUNDS, num_steps=3)
-                .match(r"could not be traced by JAX"))
+    _no_compile(lambda: pytest.raises(TypeError, jiwoa.minimize, numpy_only, BOUNDS, num_steps=3,
+                                      objective="jax").match(r"could not be traced by JAX"))
+    # objective="auto" (the default) takes it for what it is: a Python function of one point
+    res = jiwoa.minimize(numpy_only, BOUNDS, num_steps=3, population_size=4)
+    assert res.objective == "python" and np.isfinite(res.fun)
     with pytest.raises(TypeError, match="fun must be callable"):
         jiwoa.minimize("sphere", BOUNDS)
 
