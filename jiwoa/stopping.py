@@ -48,7 +48,8 @@ from jiwoa import ask_tell, compilation, sharding
 from jiwoa.core import Optimizer, Problem, Trace, batch_work, prepare
 from jiwoa.keys import is_int, sharded_trial_keys
 
-__all__ = ["StopRules", "Stop", "STOP_REASONS", "run_until", "stop_messages"]
+__all__ = ["StopRules", "Stop", "STOP_REASONS", "run_until", "run_stopped", "run_batch_stopped",
+           "stop_messages", "evals_per_step"]
 
 STOP_REASONS = ("num_steps", "target", "max_evals", "stall", "max_time", "callback")
 _STEPS, _TARGET, _EVALS, _STALL, _TIME, _CALLBACK = range(6)
@@ -187,6 +188,19 @@ _chunk_program = compilation.Program(_chunk_batch, static_argnums=(0, 1, 2),
                                      name="run_until_chunk")
 
 
+def evals_per_step(optimizer: Optimizer, problem: Problem, params) -> tuple[int, int]:
+    """``(initial, per_step)``: evaluations of ``init`` and of one step (abstract trace)."""
+    return (sum(ask_tell.site_sizes(optimizer, problem, params, "init")),
+            sum(ask_tell.site_sizes(optimizer, problem, params, "step")))
+
+
+def check_budget(rules: StopRules, initial: int, name: str) -> None:
+    """ValueError when ``max_evals`` is below the initial population's evaluations."""
+    if rules.max_evals is not None and rules.max_evals < initial:
+        raise ValueError(f"max_evals must be >= the {initial} evaluations of the initial "
+                         f"population of {name}; got {rules.max_evals}")
+
+
 def default_chunk(num_steps: int, rules: StopRules, callback, progress) -> int:
     """Steps per compiled chunk: about 20 chunks a run when time, a callback or a progress bar
     is watched (their resolution), else about 8 (an early exit when every trial has stopped)."""
@@ -242,11 +256,8 @@ def run_until(optimizer: Optimizer, key: Any, problem: Problem, params: Any = No
     if not is_int(chunk_steps) or not 1 <= chunk_steps <= total:
         raise ValueError(f"chunk_steps must be an integer in [1, num_steps = {total}]; got "
                          f"{chunk_steps!r}")
-    per_step = sum(ask_tell.site_sizes(optimizer, problem, params, "step"))
-    initial = sum(ask_tell.site_sizes(optimizer, problem, params, "init"))
-    if rules.max_evals is not None and rules.max_evals < initial:
-        raise ValueError(f"max_evals must be >= the {initial} evaluations of the initial "
-                         f"population of {optimizer.name}; got {rules.max_evals}")
+    initial, per_step = evals_per_step(optimizer, problem, params)
+    check_budget(rules, initial, optimizer.name)
     values = rules.values(problem.dtype)
     level = compilation.choose_level(compile, "population",
                                      batch_work(optimizer, problem, keys.shape[0]))
@@ -335,3 +346,23 @@ def stop_messages(stop: Stop, rules: StopRules, total: int) -> list[str]:
         else:
             out.append(f"stopped by the callback {where}")
     return out
+
+
+def run_stopped(optimizer: Optimizer, key, problem: Problem, params, values, per_step: int):
+    """One trial under the per-trial rules (``StopRules.values``) as ONE scan of every step,
+    not jitted: the stopped counterpart of :func:`jiwoa.run`, for programs that run many
+    problems at once (the experiment files' ``[stop]``). ``(state, trace, stop)``; the same
+    numbers as :func:`run_until`'s."""
+    state, stop = _start_one(optimizer, key, problem, params, values)
+    initial = state.best_fitness
+    state, stop, curve, info = _chunk_one(optimizer, optimizer.num_steps, per_step, key, state,
+                                          stop, jnp.asarray(0, jnp.int32), problem, params,
+                                          values)
+    return state, Trace(curve=jnp.concatenate([initial[None], curve]), info=info), stop
+
+
+def run_batch_stopped(optimizer: Optimizer, keys, problem: Problem, params, values,
+                      per_step: int):
+    """``vmap(run_stopped)`` over trial keys (the rules shared by the trials)."""
+    return jax.vmap(run_stopped, in_axes=(None, 0, None, None, None, None))(
+        optimizer, keys, problem, params, values, per_step)

@@ -8,6 +8,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import json  # noqa: E402
+
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -199,3 +201,42 @@ def test_host_objective_with_a_target_stops_calling_the_host():
     assert res.objective == "numpy" and set(res.stop_reason) == {"target"}
     assert len(calls) - 4 < 400           # probes aside, far fewer calls than steps
     assert np.all(res.best_fitness <= 1e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# the same rules in experiment files
+
+
+def test_experiment_files_take_a_stop_table(tmp_path):
+    from jiwoa.experiments.bench import run_experiment
+    from jiwoa.experiments.config import ConfigError, load_config, parse_config
+
+    shipped = load_config("configs/evals_to_target.toml")
+    assert shipped.stop_rules() == StopRules(target=1e-8, stall=(200, 0.0))
+    base = {"functions": ["F1", "F7"], "algorithms": ["woa", "pso"], "num_trials": 3,
+            "num_steps": 30, "population_size": 8, "dtype": "float32", "compile": "fast"}
+    plain = parse_config(dict(base))
+    assert "stop" not in plain.resolved()          # older result folders keep their key
+    for bad, match in [({"max_time": 5.0}, "max_time.*machine's speed"),
+                       ({"target": 1.0}, "unknown key 'target'"),
+                       ({"stall": [0, 1.0]}, r"stall.*\[steps, tol\]"),
+                       ({"max_evals": 4}, "max_evals.*initial population"),
+                       ({"target_error": -1.0}, "target_error.*>= 0")]:
+        with pytest.raises(ConfigError, match=match):
+            parse_config(dict(base, stop=bad))
+    config = parse_config(dict(base, stop={"target_error": 1e-2, "max_evals": 200}))
+    assert config.fingerprint() != plain.fingerprint()
+    report = run_experiment(config, tmp_path / "out")
+    text = report.read_text()
+    assert "## Stopping rules" in text and "at most 0.01" in text
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    cells = [c for c in results["cells"] if "stop" in c]
+    assert len(cells) == 4
+    for cell in cells:
+        stop = cell["stop"]
+        assert max(stop["evals"]) <= 200
+        for reason, value in zip(stop["reason"], cell["final"]):
+            assert (reason == "target") == (value - (cell["optimum"] or 0.0) <= 1e-2)
+    # resumed: the cells come back with their stops
+    again = run_experiment(config, tmp_path / "out")
+    assert again.read_text().count("## Stopping rules") == 1

@@ -24,6 +24,7 @@ from jiwoa.experiments import tables
 from jiwoa.experiments.cells import cell_path, read_cell, write_cell
 from jiwoa.experiments.config import ExperimentConfig
 from jiwoa.experiments.study import Cell, arm_level, run_arm
+from jiwoa.stopping import STOP_REASONS
 
 __all__ = ["run_experiment"]
 
@@ -43,6 +44,9 @@ def _save_cells(path: Path, cells: list[Cell], fingerprint: str) -> None:
     }
     if cells[0].edbi is not None:
         arrays["edbi"] = np.stack([c.edbi for c in cells])
+    if cells[0].stop_reason is not None:
+        for key in ("stop_reason", "stop_step", "stop_evals"):
+            arrays[key] = np.stack([getattr(c, key) for c in cells])
     write_cell(path, arrays, {"fingerprint": fingerprint, "opt_level": cells[0].opt_level,
                               "compile_source": cells[0].compile_source})
 
@@ -56,12 +60,16 @@ def _load_cells(path: Path, label: str, fingerprint: str, level: int) -> list[Ce
     try:
         source = str(z["compile_source"])
         edbi = z.get("edbi")
+        stops = [z.get(k) for k in ("stop_reason", "stop_step", "stop_evals")]
         return [Cell(arm=label, problem=str(name), optimum=problems.get(str(name)).optimum,
                      final=z["final"][i], curves=z["curves"][i],
                      convergence=z["convergence"][i],
                      edbi=None if edbi is None else edbi[i],
                      compile_s=float(z["compile_s"][i]), run_s=float(z["run_s"][i]),
-                     opt_level=level, compile_source=source)
+                     opt_level=level, compile_source=source,
+                     **({} if stops[0] is None else {"stop_reason": stops[0][i],
+                                                     "stop_step": stops[1][i],
+                                                     "stop_evals": stops[2][i]}))
                 for i, name in enumerate(z["problems"])]
     except (KeyError, ValueError, IndexError):  # a damaged file is recomputed, never trusted
         return None
@@ -95,7 +103,8 @@ def _run_experiment(config, out, *, force, progress):
         if found is None:
             found = run_arm(arm, config.functions, num_trials=config.num_trials,
                             num_steps=config.num_steps, population_size=config.population_size,
-                            seed=config.seed, dtype=config.dtype, compile=config.compile)
+                            seed=config.seed, dtype=config.dtype, compile=config.compile,
+                            stop=config.stop_rules())
             _save_cells(path, found, fingerprint)
         else:
             resumed += 1
@@ -136,6 +145,42 @@ def _initial_sentence(config: ExperimentConfig) -> str:
     return ("every algorithm starts trial i from the same uniform initial population, except "
             f"{', '.join(tent)}, which start{'s' if len(tent) == 1 else ''} from a Tent chaotic "
             "population drawn from the same key (section 3.1).")
+
+
+def _stop_section(config: ExperimentConfig, cells, labels) -> list[str]:
+    """The [stop] rules and, per function and arm, how the trials stopped."""
+    rules = config.stop_rules()
+    if rules is None:
+        return []
+    said = []
+    if rules.target is not None:
+        said.append(f"a trial stops once its error f - f* is at most {rules.target:g}")
+    if rules.max_evals is not None:
+        said.append(f"before a step that would take it past {rules.max_evals} evaluations")
+    if rules.stall is not None:
+        said.append(f"after {rules.stall[0]} steps without an improvement above "
+                    f"{rules.stall[1]:g}")
+    lines = ["## Stopping rules", "",
+             "The [stop] table of this file: " + "; ".join(said) + ". A stopped trial is frozen "
+             "(its final value is its value at the stop). Each cell: the share of trials "
+             "stopped by the target and their mean evaluations to it (exact counts, not "
+             "inferred from the curve), then the trials stopped by the budget (B) and by "
+             "stalling (S).", ""]
+    rows = []
+    for f in config.functions:
+        row = [f]
+        for label in labels:
+            c = cells[(label, f)]
+            to = c.evals_to_target()
+            reasons = c.stop_reason if c.stop_reason is not None else np.zeros(0, np.int32)
+            budget = int(np.sum(reasons == STOP_REASONS.index("max_evals")))
+            stalled = int(np.sum(reasons == STOP_REASONS.index("stall")))
+            text = f"{100 * to['rate']:.0f}%" + (f" ({to['mean_evals']:.0f})"
+                                                  if np.isfinite(to["mean_evals"]) else "")
+            row.append(text + (f", B {budget}" if budget else "") +
+                       (f", S {stalled}" if stalled else ""))
+        rows.append(row)
+    return lines + [report.markdown_table(["function", *labels], rows), ""]
 
 
 def _summaries(config: ExperimentConfig, cells) -> dict:
@@ -235,6 +280,7 @@ def _write_outputs(config, out: Path, cells, elapsed: float, resumed: int) -> No
         rows.append(row)
     lines.append(report.markdown_table(["function", *labels], rows))
     lines.append("")
+    lines += _stop_section(config, cells, labels)
     if config.paper == "table_4_1":
         lines += tables.weight_table(cells, config.functions, labels,
                                      paper["table_4_1_weight_strategies"])

@@ -18,6 +18,11 @@ default)::
     diagnostics = false          # record diversity / EDBI statistics (whale arms)
     compile = "auto"             # XLA optimisation level: "auto", "fast" or "full"
 
+    [stop]                       # optional per-trial stopping rules (jiwoa.stopping)
+    target_error = 1e-8          # stop a trial once f - f* <= 1e-8: evaluations to target
+    max_evals = 15030            # a hard evaluation budget
+    stall = [100, 0.0]           # stop after 100 steps without an improvement > 0.0
+
     [[arms]]                     # instead of (or besides) `algorithms`: labelled arms
     label = "fixed"
     algorithm = "iwoa"
@@ -34,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from jiwoa import algorithms, compilation, problems
+from jiwoa.stopping import StopRules
 from jiwoa.experiments import cells
 from jiwoa.experiments.study import Arm
 from jiwoa.experiments.toml_values import check_value, read_toml
@@ -64,6 +70,7 @@ class ExperimentConfig:
     diagnostics: bool = False
     compile: str = "auto"
     source: str = ""
+    stop: tuple = ()     # (key, value) pairs of the [stop] table
 
     def resolved(self) -> dict:
         """Everything that determines the numbers (for outputs and resume checks)."""
@@ -71,7 +78,20 @@ class ExperimentConfig:
         d["arms"] = [{"label": a.label, "algorithm": a.algorithm, "options": dict(a.options)}
                      for a in self.arms]
         d.pop("source")
+        if self.stop:   # no [stop]: the key is left out, so older result folders still resume
+            d["stop"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.stop}
+        else:
+            d.pop("stop")
         return d
+
+    def stop_rules(self) -> StopRules | None:
+        """The [stop] table as :class:`jiwoa.stopping.StopRules` (``target``: the error f - f*),
+        or None without one."""
+        if not self.stop:
+            return None
+        d = dict(self.stop)
+        return StopRules(target=d.get("target_error"), max_evals=d.get("max_evals"),
+                         stall=d.get("stall"))
 
     def fingerprint(self) -> str:
         """Hash of the resolved config: the key of its result cells (resume checks)."""
@@ -83,7 +103,45 @@ _SCALARS = {
     "num_steps": int, "population_size": int, "reference": str, "paper": str,
     "success_threshold": float, "diagnostics": bool, "compile": str,
 }
-_KEYS = tuple(_SCALARS) + ("functions", "algorithms", "arms")
+_KEYS = tuple(_SCALARS) + ("functions", "algorithms", "arms", "stop")
+_STOP_KEYS = ("target_error", "max_evals", "stall")
+
+
+def _parse_stop(raw: Any, where: str) -> tuple:
+    """The [stop] table, checked: (key, value) pairs."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: key 'stop' must be a table ([stop])")
+    for key in raw:
+        if key == "max_time":
+            raise ConfigError(f"{where}: [stop] does not accept 'max_time': a study's numbers "
+                              "must not depend on the machine's speed")
+        if key not in _STOP_KEYS:
+            raise ConfigError(f"{where}: [stop]: unknown key {key!r}; accepted: "
+                              f"{', '.join(_STOP_KEYS)}")
+    out = []
+    if "target_error" in raw:
+        value = check_value(raw["target_error"], float, "stop.target_error", where=where,
+                            error=ConfigError)
+        if value < 0:
+            raise ConfigError(f"{where}: [stop] key 'target_error' must be >= 0; got {value}")
+        out.append(("target_error", value))
+    if "max_evals" in raw:
+        value = check_value(raw["max_evals"], int, "stop.max_evals", where=where,
+                            error=ConfigError)
+        if value < 1:
+            raise ConfigError(f"{where}: [stop] key 'max_evals' must be >= 1; got {value}")
+        out.append(("max_evals", value))
+    if "stall" in raw:
+        value = raw["stall"]
+        ok = (isinstance(value, list) and len(value) == 2 and isinstance(value[0], int)
+              and not isinstance(value[0], bool) and value[0] >= 1
+              and isinstance(value[1], (int, float)) and not isinstance(value[1], bool)
+              and 0 <= value[1] < float("inf"))
+        if not ok:
+            raise ConfigError(f"{where}: [stop] key 'stall' must be [steps, tol]: an integer "
+                              f">= 1 and a finite number >= 0; got {value!r}")
+        out.append(("stall", (int(value[0]), float(value[1]))))
+    return tuple(out)
 
 
 def load_config(path: str | Path) -> ExperimentConfig:
@@ -189,5 +247,15 @@ def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
     if reference and reference not in labels:
         raise ConfigError(f"{where}: key 'reference' must be one of the arm labels {labels}; "
                           f"got {reference!r}")
+    stop = _parse_stop(raw["stop"], where) if "stop" in raw else ()
+    if stop:
+        rules = StopRules(max_evals=dict(stop).get("max_evals"))
+        for arm in checked:
+            optimizer, _ = arm.build(values.get("population_size", 30),
+                                     values.get("num_steps", 500))
+            initial = optimizer.population_size
+            if rules.max_evals is not None and rules.max_evals < initial:
+                raise ConfigError(f"{where}: [stop] key 'max_evals' must be >= the {initial} "
+                                  f"evaluations of arm {arm.label!r}'s initial population")
     return ExperimentConfig(arms=tuple(checked), functions=tuple(functions), source=where,
-                            **values)
+                            stop=stop, **values)

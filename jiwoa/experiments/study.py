@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jiwoa import algorithms, analysis, compilation, core, problems, sharding
+from jiwoa import algorithms, analysis, compilation, core, problems, sharding, stopping
 from jiwoa.keys import sharded_trial_keys
 
 __all__ = ["Arm", "Cell", "run_cell", "run_arm", "run_group", "run_study", "sweep_param",
@@ -53,6 +53,19 @@ class Cell:
     run_s: float
     opt_level: int = compilation.FULL_LEVEL  # XLA optimisation level of the program
     compile_source: str = "compiled"  # or "cache": loaded from the persistent cache
+    # under stopping rules (run_arm's ``stop``), per trial: jiwoa.stopping.STOP_REASONS code,
+    # steps taken, evaluations used; None without rules
+    stop_reason: np.ndarray | None = None
+    stop_step: np.ndarray | None = None
+    stop_evals: np.ndarray | None = None
+
+    def evals_to_target(self) -> dict:
+        """Share of trials the ``target`` rule stopped, and the mean evaluations they used."""
+        if self.stop_reason is None:
+            return {"rate": float("nan"), "mean_evals": float("nan")}
+        hit = self.stop_reason == stopping.STOP_REASONS.index("target")
+        return {"rate": float(hit.mean()),
+                "mean_evals": float(self.stop_evals[hit].mean()) if hit.any() else float("nan")}
 
     @property
     def error(self) -> np.ndarray:
@@ -77,6 +90,10 @@ class Cell:
             "error_curve_quartiles": {"q25": q[0].tolist(), "median": q[1].tolist(),
                                       "q75": q[2].tolist()},
         }
+        if self.stop_reason is not None:
+            out["stop"] = {"reason": [stopping.STOP_REASONS[int(r)] for r in self.stop_reason],
+                           "step": self.stop_step.tolist(), "evals": self.stop_evals.tolist(),
+                           "evals_to_target": self.evals_to_target()}
         if self.edbi is not None:
             out["edbi"] = [None if np.isnan(v) else float(v) for v in self.edbi]
             finite = self.edbi[np.isfinite(self.edbi)]
@@ -179,8 +196,45 @@ run_problems_program = compilation.Program(_run_problems, static_argnums=(0, 1),
                                            name="run_arm")
 
 
+def _run_problems_stopped(optimizer, stacked: tuple[bool, ...], per_step: int, keys,
+                          problem_list, params, values_list):
+    """:func:`_run_problems` under stopping rules (``values_list``: the rules' values of each
+    group, stacked like its problems: every function has its own target)."""
+    outs = []
+    for is_stack, problem, values in zip(stacked, problem_list, values_list):
+        if is_stack:
+            outs.append(jax.lax.map(lambda pv: stopping.run_batch_stopped(
+                optimizer, keys, pv[0], params, pv[1], per_step), (problem, values)))
+        else:
+            outs.append(stopping.run_batch_stopped(optimizer, keys, problem, params, values,
+                                                   per_step))
+    return tuple(outs)
+
+
+run_problems_stopped_program = compilation.Program(_run_problems_stopped,
+                                                   static_argnums=(0, 1, 2),
+                                                   name="run_arm_stopped")
+
+
+def _rule_values(stop: stopping.StopRules, group, dtype) -> tuple:
+    """The rules' values of one group of functions; ``stop.target`` is an error f - f*, so each
+    function's target is its optimum plus it."""
+    rows = []
+    for name in group:
+        optimum = problems.get(name).optimum
+        if stop.target is not None and optimum is None:
+            raise ValueError(f"a target error needs a known optimum; {name} has none")
+        absolute = dataclasses.replace(stop, target=None if stop.target is None
+                                       else float(optimum) + stop.target)
+        rows.append(absolute.values(dtype))
+    if len(group) == 1:
+        return rows[0]
+    return tuple(np.stack(leaves) for leaves in zip(*rows))
+
+
 def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
-            seed: int, dtype: Any = None, compile: str = "auto") -> list[Cell]:
+            seed: int, dtype: Any = None, compile: str = "auto",
+            stop: stopping.StopRules | None = None) -> list[Cell]:
     """All problems of one arm as ONE compiled call (same-dimension problems stacked).
 
     One XLA program per arm compiles much faster than one per problem (XLA shares the work of
@@ -189,6 +243,10 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
     attributed to the cells in proportion to their number of problems (``Cell.compile_s`` /
     ``run_s`` sum to the arm's totals). ``compile``: "auto", "fast" or "full"
     (:mod:`jiwoa.compilation`; "auto" judges the work of the whole arm).
+
+    ``stop``: per-trial stopping rules (:class:`jiwoa.stopping.StopRules`; ``target`` is an
+    ERROR f - f*, the same for every function; ``max_time`` is refused: a study's numbers must
+    not depend on the machine's speed). The cells then record each trial's stop.
     """
     compilation.check_mode(compile)
     names = tuple(problem_names)
@@ -197,18 +255,36 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
     keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     level = compilation.choose_level(compile, "population",
                                      arm_work(optimizer, names, keys.shape[0], dtype))
-    compiled, info = run_problems_program.compile(level, optimizer, stacked, keys, problem_list,
-                                                  params, label=arm.label)
+    if stop is not None and stop.any:
+        if stop.max_time is not None:
+            raise ValueError("max_time is not accepted in a study: its numbers would depend on "
+                             "the machine's speed")
+        first, _ = core.prepare(optimizer, problems.get(names[0]), params, dtype)
+        initial, per_step = stopping.evals_per_step(optimizer, first, params)
+        stopping.check_budget(stop, initial, optimizer.name)
+        dt = core.resolve_dtype(dtype)
+        values_list = tuple(_rule_values(stop, g, dt) for g in groups)
+        compiled, info = run_problems_stopped_program.compile(
+            level, optimizer, stacked, per_step, keys, problem_list, params, values_list,
+            label=arm.label)
+        args = (keys, problem_list, params, values_list)
+    else:
+        stop = None
+        compiled, info = run_problems_program.compile(level, optimizer, stacked, keys,
+                                                      problem_list, params, label=arm.label)
+        args = (keys, problem_list, params)
     compile_s = info.seconds
     start = time.perf_counter()
-    outs = jax.block_until_ready(compiled(keys, problem_list, params))
+    outs = jax.block_until_ready(compiled(*args))
     run_s = time.perf_counter() - start
     # the trial axis: 0 for a lone problem, 1 under a stack's lax.map
     outs = tuple(sharding.take(out, num_trials, axis=1 if is_stack else 0)
                  for out, is_stack in zip(outs, stacked))
     cells = []
     share = 1.0 / len(names)
-    for group, is_stack, (state, trace) in zip(groups, stacked, outs):
+    for group, is_stack, out in zip(groups, stacked, outs):
+        state, trace = out[0], out[1]
+        stops = None if stop is None else jax.tree_util.tree_map(np.asarray, out[2])
         curves = np.asarray(trace.curve, dtype=np.float64)
         final = np.asarray(state.best_fitness, dtype=np.float64)
         moves = getattr(trace.info, "moves", None)
@@ -216,14 +292,18 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
         if not is_stack:
             curves, final = curves[None], final[None]
             moves = None if moves is None else jax.tree_util.tree_map(lambda a: a[None], moves)
+            stops = None if stops is None else jax.tree_util.tree_map(lambda a: a[None], stops)
         for g, name in enumerate(group):
             edbi = None if moves is None else analysis.edbi(
                 jax.tree_util.tree_map(lambda a: a[g], moves))
+            extra = {} if stops is None else {"stop_reason": stops.reason[g],
+                                              "stop_step": stops.step[g],
+                                              "stop_evals": stops.evals[g]}
             cells.append(Cell(arm=arm.label, problem=name, optimum=problems.get(name).optimum,
                               final=final[g], curves=curves[g],
                               convergence=analysis.convergence_iteration(curves[g]), edbi=edbi,
                               compile_s=compile_s * share, run_s=run_s * share,
-                              opt_level=info.level, compile_source=info.source))
+                              opt_level=info.level, compile_source=info.source, **extra))
     order = {n: i for i, n in enumerate(names)}
     return sorted(cells, key=lambda c: order[c.problem])
 
