@@ -234,8 +234,24 @@ def tell(optimizer, s: AskTellState, values) -> AskTellState:
 
 def site_sizes(optimizer, problem, params, phase: str = "step") -> tuple[int, ...]:
     """Rows evaluated at each evaluation site of ``init`` (``phase="init"``) or of one step,
-    found by an abstract trace (no compilation). Their sum is the number of evaluations the
-    phase performs."""
+    found by an abstract trace (no compilation; remembered per optimizer, problem shape and
+    phase). Their sum is the number of evaluations the phase performs."""
+    key = (optimizer, problem.fitness, problem.num_dims, str(problem.dtype),
+           jax.tree_util.tree_structure(problem.data), jax.tree_util.tree_structure(params),
+           phase)
+    try:
+        return _SIZES[key]
+    except TypeError:    # an unhashable part: trace every time
+        return _site_sizes(optimizer, problem, params, phase)
+    except KeyError:
+        _SIZES[key] = _site_sizes(optimizer, problem, params, phase)
+        return _SIZES[key]
+
+
+_SIZES: dict = {}
+
+
+def _site_sizes(optimizer, problem, params, phase: str) -> tuple[int, ...]:
     dtype = problem.dtype
     num_dims = problem.num_dims
     key = jax.random.key(0)

@@ -33,6 +33,7 @@ Above :mod:`jiwoa.core` in the house; imports nothing of jiwoa.
 
 from __future__ import annotations
 
+import weakref
 from typing import Any, Callable
 
 import jax
@@ -128,11 +129,30 @@ class HostObjective:
                                f"{type(err).__name__}: {err}") from err
 
 
+# one HostObjective per (function, mode, dimension, dtype), so that a second minimize of the
+# same function reuses the compiled program: the wrapper is part of the program's identity
+# (JAX keeps programs with host callbacks in memory only, never in the persistent cache)
+_WRAPPERS: "weakref.WeakKeyDictionary[Callable, dict]" = weakref.WeakKeyDictionary()
+
+
 def host_fitness(fun: Callable, mode: str, num_dims: int, dtype: Any) -> HostObjective:
-    """``fun`` as a point fitness ``x: [num_dims] -> scalar`` of a Problem (module docstring)."""
+    """``fun`` as a point fitness ``x: [num_dims] -> scalar`` of a Problem (module docstring).
+
+    The same function in the same mode, dimension and dtype gets the same wrapper back (its
+    counters keep counting; an error kept from an earlier run is cleared), so that its compiled
+    programs are reused within the process."""
     if mode not in ("numpy", "python"):
         raise ValueError(f"mode must be 'numpy' or 'python'; got {mode!r}")
-    return HostObjective(fun, mode, num_dims, dtype)
+    key = (mode, int(num_dims), np.dtype(dtype).str)
+    try:
+        table = _WRAPPERS.setdefault(fun, {})
+    except TypeError:   # not weakly referenceable (a builtin, a callable without __weakref__)
+        return HostObjective(fun, mode, num_dims, dtype)
+    wrapper = table.get(key)
+    if wrapper is None:
+        wrapper = table[key] = HostObjective(fun, mode, num_dims, dtype)
+    wrapper.error = None
+    return wrapper
 
 
 def _probe_points(lower: np.ndarray, upper: np.ndarray, dtype: Any) -> np.ndarray:

@@ -96,7 +96,9 @@ def test_one_hostile_argument_to_minimize_is_named_before_compiling(hostile):
 
 BAD_OBJECTIVES = [(lambda x: x * 2.0, "scalar"), (lambda x: (x[0], x[1]), "scalar"),
                   (lambda x: jnp.sum(x).astype(jnp.complex64), "real"),
-                  (lambda x: float(np.sum(np.asarray(x))), "jax"), (3.0, "callable")]
+                  # a function of neither kind: every attempt (JAX, NumPy batch, Python point)
+                  # is reported; a NumPy one is a valid objective (objective="auto")
+                  (lambda x: {}["no such key"], "neither a JAX function"), (3.0, "callable")]
 
 
 @pytest.mark.parametrize("fun,match", BAD_OBJECTIVES)
