@@ -19,8 +19,11 @@ Sections (each measured in this run, on this machine):
    the full Table 4.2 (``table42.py``), warehouse path planning (``plan_warehouse.py``), the quadrotor
    rollouts and their gradient (``rollout.py``) and IWOA/WOA throughput in float32 and float64
    (``throughput.py``), cold and warm latency (``latency.py``: the README example,
-   ``jiwoa plan`` of each scene, ``jiwoa bench`` Table 4.2, ``jiwoa reproduce --quick``) and the
-   compile time of every program (``compile_breakdown.py``); their output is quoted whole.
+   ``jiwoa plan`` of each scene, ``jiwoa bench`` Table 4.2, ``jiwoa reproduce --quick``), the
+   compile time of every program (``compile_breakdown.py``) and host objectives against mealpy
+   (``host_objective.py``: a NumPy Rosenbrock in ``objective="numpy"``, ``"python"`` and
+   ``"jax"`` mode beside mealpy's ``OriginalWOA``, and a simulator that sleeps 1 ms per call);
+   their output is quoted whole.
 
 ``--quick`` shrinks everything (trials 50,500; 1 mealpy trial; smaller script arguments) for a
 smoke run; RESULTS.md says which mode produced it.
@@ -228,6 +231,9 @@ def main() -> None:
          + (["--skip-mealpy"] if args.skip_mealpy else [])),
         ("Compile time of every program at the fast and full levels",
          ["benchmarks/compile_breakdown.py"]),
+        ("Host objectives (NumPy and Python functions) against mealpy",
+         ["benchmarks/host_objective.py"] + (["--quick"] if quick else [])
+         + (["--skip-mealpy"] if args.skip_mealpy else [])),
     ]
     if quick:
         scripts = scripts[1:]   # the full table takes about a minute even at its best
