@@ -119,18 +119,10 @@ def _parse_stop(raw: Any, where: str) -> tuple:
             raise ConfigError(f"{where}: [stop]: unknown key {key!r}; accepted: "
                               f"{', '.join(_STOP_KEYS)}")
     out = []
-    if "target_error" in raw:
-        value = check_value(raw["target_error"], float, "stop.target_error", where=where,
-                            error=ConfigError)
-        if value < 0:
-            raise ConfigError(f"{where}: [stop] key 'target_error' must be >= 0; got {value}")
-        out.append(("target_error", value))
-    if "max_evals" in raw:
-        value = check_value(raw["max_evals"], int, "stop.max_evals", where=where,
-                            error=ConfigError)
-        if value < 1:
-            raise ConfigError(f"{where}: [stop] key 'max_evals' must be >= 1; got {value}")
-        out.append(("max_evals", value))
+    for key, kind, low in (("target_error", float, 0.0), ("max_evals", int, 1)):
+        if key in raw:
+            out.append((key, check_value(raw[key], kind, f"stop.{key}", where=where,
+                                         error=ConfigError, low=low)))
     if "stall" in raw:
         value = raw["stall"]
         ok = (isinstance(value, list) and len(value) == 2 and isinstance(value[0], int)
