@@ -42,6 +42,8 @@ __all__ = [
     "check_num_trials",
     "MAX_TRIALS",
     "run_batch",
+    "run_blocks",
+    "block_trials",
     "prepare",
     "batch_work",
     "default_float_dtype",
@@ -231,6 +233,50 @@ def run_batch(optimizer: Optimizer, keys: jax.Array, problem: Problem, params: A
 # jit(vmap(run)) once per XLA optimisation level (jiwoa.compilation)
 run_batch_program = compilation.Program(run_batch, static_argnums=0, name="run_trials")
 
+# Blocked batches: a big batch runs as a lax.map over blocks of trials inside the one program,
+# so that each block's population arrays stay in the cache instead of streaming the whole
+# batch through memory every step (measured: benchmarks/scaling.py). A block's state array is
+# kept near BLOCK_BYTES; a batch is blocked from two blocks up.
+BLOCK_BYTES = 2 * 2**20
+MIN_BLOCK = 128
+
+
+def run_blocks(optimizer: Optimizer, block: int, keys: jax.Array, problem: Problem, params: Any):
+    """:func:`run_batch` as a ``lax.map`` over blocks of ``block`` trials (``keys.shape[0]``
+    a multiple of it); the same numbers as one vmap of all (a trial's numbers do not depend on
+    the trials beside it), with a leading ``[num_trials]`` axis as ever."""
+    n = keys.shape[0]
+    out = lax.map(lambda k: run_batch(optimizer, k, problem, params),
+                  keys.reshape((n // block, block)))
+    return jax.tree_util.tree_map(lambda a: a.reshape((n,) + a.shape[2:]), out)
+
+
+run_blocks_program = compilation.Program(run_blocks, static_argnums=(0, 1),
+                                         name="run_trials_blocked")
+
+
+def block_trials(optimizer: Optimizer, problem: Problem, num_trials: int) -> int:
+    """Trials per block for :func:`run_trials` (``block="auto"``), or 0: one vmap of all.
+
+    From the shapes: a block holds about ``BLOCK_BYTES`` of one population array
+    (``block x population x dims x itemsize``), at least ``MIN_BLOCK`` trials, and the batch
+    is blocked only when it holds two blocks or more. A divisor of ``num_trials`` within a
+    factor 2 of that size is preferred (no padding trials, no copy to drop them)."""
+    per_trial = optimizer.population_size * problem.num_dims * np.dtype(problem.dtype).itemsize
+    target = max(MIN_BLOCK, BLOCK_BYTES // per_trial)
+    if num_trials < 2 * target:
+        return 0
+    near = [d for d in range(max(1, target // 2), 2 * target + 1) if num_trials % d == 0]
+    return min(near, key=lambda d: abs(d - target)) if near else target
+
+
+def check_block(block: Any) -> None:
+    """ValueError unless ``block`` is "auto", None/0 (no blocks) or an integer >= 1."""
+    if block == "auto" or block is None or (is_int(block) and int(block) >= 0):
+        return
+    raise ValueError(f"block must be 'auto', 0 (no blocks) or an integer number of trials >= 1; "
+                     f"got {block!r}")
+
 
 def batch_work(optimizer: Optimizer, problem: Problem, num_trials: int,
                dtype: Any = None) -> float:
@@ -272,12 +318,14 @@ def run_trials(
     dtype: Any = None,
     devices: Any = None,
     compile: str = "auto",
+    block: Any = "auto",
 ):
     """``num_trials`` independent trials as one compiled, vmapped call.
 
     The trial axis is sharded over every JAX device (:mod:`jiwoa.sharding`: padded to a
     multiple of the device count, the padding dropped from the result); a trial's result
-    does not depend on the number of devices or of trials beside it.
+    does not depend on the number of devices or of trials beside it. On one device a big
+    batch runs in blocks of trials (:func:`run_blocks`), with the same numbers.
 
     Args:
       optimizer: from ``jiwoa.algorithms.get(name).make(...)``.
@@ -291,13 +339,33 @@ def run_trials(
       compile: XLA optimisation level, "auto" (default: "full" for batches expected to run
         for 2 s or more, else "fast"), "fast" or "full" (:mod:`jiwoa.compilation`). The
         numbers do not depend on it.
+      block: trials per block, "auto" (default: :func:`block_trials` from the shapes, on one
+        device; several devices shard the batch unblocked), 0 (one vmap of all) or an integer.
+        The numbers do not depend on it.
 
     Returns:
       ``(final_state, trace)``, each leaf with a leading ``[num_trials]`` axis.
     """
     compilation.check_mode(compile)
+    check_block(block)
     keys = sharded_trial_keys(key, num_trials, devices)  # validates num_trials and the key
     problem, params = prepare(optimizer, problem, params, dtype)
     level = compilation.choose_level(compile, "population",
                                      batch_work(optimizer, problem, keys.shape[0]))
-    return sharding.take(run_batch_program(level, optimizer, keys, problem, params), num_trials)
+    size = _block_size(block, optimizer, problem, num_trials, devices)
+    if size:
+        padded = -(-num_trials // size) * size
+        keys = keys if padded == num_trials else trial_keys(key, padded)
+        out = run_blocks_program(level, optimizer, size, keys, problem, params)
+    else:
+        out = run_batch_program(level, optimizer, keys, problem, params)
+    return sharding.take(out, num_trials)
+
+
+def _block_size(block: Any, optimizer: Optimizer, problem: Problem, num_trials: int,
+                devices: Any) -> int:
+    if block == "auto":
+        if len(sharding.trial_devices(devices)) > 1:
+            return 0
+        return block_trials(optimizer, problem, num_trials)
+    return 0 if not block or int(block) >= num_trials else int(block)
