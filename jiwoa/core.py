@@ -196,30 +196,36 @@ class Trace(NamedTuple):
     info: Any
 
 
-def run(optimizer: Optimizer, key: jax.Array, problem: Problem, params: Any = None):
+def run(optimizer: Optimizer, key: jax.Array, problem: Problem, params: Any = None,
+        record: str = "full"):
     """One trial: ``init`` then ``num_steps`` calls of ``step`` in a ``lax.scan``.
 
     The key is split once: the first half initialises the population, the second is folded
     with the step index ``t`` for step ``t`` (so every algorithm draws its initial population
     from the same key in the same trial).
 
-    Returns ``(final_state, trace)`` with ``trace`` a :class:`Trace`. Not jitted: call it
-    inside ``jax.jit`` or use :func:`run_trials`.
+    Returns ``(final_state, trace)`` with ``trace`` a :class:`Trace`; ``record="curve"``
+    keeps only the curve (``trace.info`` is None: a big batch's per-step diagnostics cost more
+    memory than its populations). Not jitted: call it inside ``jax.jit`` or use
+    :func:`run_trials`.
     """
     params = optimizer.default_params if params is None else params
     init_key, steps_key = jax.random.split(key)
     state = optimizer.init(init_key, problem, params)
 
     def body(state, t):
-        return optimizer.step(jax.random.fold_in(steps_key, t), state, problem, params)
+        state, info = optimizer.step(jax.random.fold_in(steps_key, t), state, problem, params)
+        return state, (info if record == "full" else info.best_fitness)
 
     initial_best = state.best_fitness
     state, info = lax.scan(body, state, jnp.arange(optimizer.num_steps, dtype=jnp.int32))
-    curve = jnp.concatenate([initial_best[None], info.best_fitness])
-    return state, Trace(curve=curve, info=info)
+    best = info.best_fitness if record == "full" else info
+    curve = jnp.concatenate([initial_best[None], best])
+    return state, Trace(curve=curve, info=info if record == "full" else None)
 
 
-def run_batch(optimizer: Optimizer, keys: jax.Array, problem: Problem, params: Any):
+def run_batch(optimizer: Optimizer, keys: jax.Array, problem: Problem, params: Any,
+              record: str = "full"):
     """``vmap(run)`` over a batch of trial keys, not jitted: the building block of every
     batched program (the studies and planners compose it inside their own programs).
 
@@ -227,7 +233,8 @@ def run_batch(optimizer: Optimizer, keys: jax.Array, problem: Problem, params: A
     ``params`` must already be validated and cast (:func:`prepare`). Returns ``(final_state,
     trace)`` with a leading trial axis.
     """
-    return jax.vmap(run, in_axes=(None, 0, None, None))(optimizer, keys, problem, params)
+    return jax.vmap(run, in_axes=(None, 0, None, None, None))(optimizer, keys, problem, params,
+                                                               record)
 
 
 # jit(vmap(run)) once per XLA optimisation level (jiwoa.compilation)
@@ -241,17 +248,18 @@ BLOCK_BYTES = 2 * 2**20
 MIN_BLOCK = 128
 
 
-def run_blocks(optimizer: Optimizer, block: int, keys: jax.Array, problem: Problem, params: Any):
+def run_blocks(optimizer: Optimizer, block: int, record: str, keys: jax.Array,
+               problem: Problem, params: Any):
     """:func:`run_batch` as a ``lax.map`` over blocks of ``block`` trials (``keys.shape[0]``
     a multiple of it); the same numbers as one vmap of all (a trial's numbers do not depend on
     the trials beside it), with a leading ``[num_trials]`` axis as ever."""
     n = keys.shape[0]
-    out = lax.map(lambda k: run_batch(optimizer, k, problem, params),
+    out = lax.map(lambda k: run_batch(optimizer, k, problem, params, record),
                   keys.reshape((n // block, block)))
     return jax.tree_util.tree_map(lambda a: a.reshape((n,) + a.shape[2:]), out)
 
 
-run_blocks_program = compilation.Program(run_blocks, static_argnums=(0, 1),
+run_blocks_program = compilation.Program(run_blocks, static_argnums=(0, 1, 2),
                                          name="run_trials_blocked")
 
 
@@ -319,6 +327,7 @@ def run_trials(
     devices: Any = None,
     compile: str = "auto",
     block: Any = "auto",
+    trace: str = "full",
 ):
     """``num_trials`` independent trials as one compiled, vmapped call.
 
@@ -342,12 +351,17 @@ def run_trials(
       block: trials per block, "auto" (default: :func:`block_trials` from the shapes, on one
         device; several devices shard the batch unblocked), 0 (one vmap of all) or an integer.
         The numbers do not depend on it.
+      trace: "full" (default: the curve and every step's info) or "curve" (``trace.info`` is
+        None; for big batches, whose per-step info outweighs their populations: 8 kB a trial
+        for IWOA over 500 steps).
 
     Returns:
       ``(final_state, trace)``, each leaf with a leading ``[num_trials]`` axis.
     """
     compilation.check_mode(compile)
     check_block(block)
+    if trace not in ("full", "curve"):
+        raise ValueError(f"trace must be 'full' or 'curve'; got {trace!r}")
     keys = sharded_trial_keys(key, num_trials, devices)  # validates num_trials and the key
     problem, params = prepare(optimizer, problem, params, dtype)
     level = compilation.choose_level(compile, "population",
@@ -356,7 +370,9 @@ def run_trials(
     if size:
         padded = -(-num_trials // size) * size
         keys = keys if padded == num_trials else trial_keys(key, padded)
-        out = run_blocks_program(level, optimizer, size, keys, problem, params)
+        out = run_blocks_program(level, optimizer, size, trace, keys, problem, params)
+    elif trace == "curve":   # one block of all
+        out = run_blocks_program(level, optimizer, keys.shape[0], trace, keys, problem, params)
     else:
         out = run_batch_program(level, optimizer, keys, problem, params)
     return sharding.take(out, num_trials)

@@ -44,3 +44,16 @@ def test_bad_block_is_named(bad):
     opt = jiwoa.algorithms.get("woa").make(population_size=4, num_steps=2)
     with pytest.raises(ValueError, match="block must be"):
         core.run_trials(opt, 0, PROBLEM, num_trials=2, block=bad)
+
+
+def test_curve_only_trace_keeps_the_curve():
+    opt = jiwoa.algorithms.get("iwoa").make(population_size=6, num_steps=8)
+    full = core.run_trials(opt, 3, PROBLEM, num_trials=10, block=0, compile="fast")
+    for block in (0, 5):
+        state, trace = core.run_trials(opt, 3, PROBLEM, num_trials=10, block=block,
+                                       trace="curve", compile="fast")
+        assert trace.info is None
+        np.testing.assert_array_equal(trace.curve, full[1].curve)
+        np.testing.assert_array_equal(state.best_position, full[0].best_position)
+    with pytest.raises(ValueError, match="trace must be"):
+        core.run_trials(opt, 3, PROBLEM, num_trials=2, trace="none")
