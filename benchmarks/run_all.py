@@ -9,7 +9,8 @@ Sections (each measured in this run, on this machine):
    30, 500 steps, float32, ``diagnostics=False`` where the algorithm has it): compile seconds,
    then (after a warm-up) the median wall time of 3 executions at each ``--trials`` count (one
    at 5,000 trials and more), milliseconds per trial
-   and trials per second. Wall time should grow linearly with the trial count once the batch
+   and trials per second, in the layout ``run_trials`` picks (blocks of trials from 2 blocks
+   up, ``jiwoa.core.block_trials``). Wall time should grow linearly with the trial count once the batch
    fills the machine; the table prints the ratio of each step to the linear prediction.
 2. **mealpy** (when installed: ``pip install -e '.[bench]'``): WOA, PSO, GA, ABC and ACO_R
    (``OriginalWOA``, ``OriginalPSO``, ``BaseGA``, ``OriginalABC``, ``OriginalACOR``) on the same
@@ -22,7 +23,8 @@ Sections (each measured in this run, on this machine):
    ``jiwoa plan`` of each scene, ``jiwoa bench`` Table 4.2, ``jiwoa reproduce --quick``), the
    compile time of every program (``compile_breakdown.py``) and host objectives against mealpy
    (``host_objective.py``: a NumPy Rosenbrock in ``objective="numpy"``, ``"python"`` and
-   ``"jax"`` mode beside mealpy's ``OriginalWOA``, and a simulator that sleeps 1 ms per call);
+   ``"jax"`` mode beside mealpy's ``OriginalWOA``, and a simulator that sleeps 1 ms per call)
+   and the scaling of time per trial and peak memory up to 500,000 trials (``scaling.py``);
    their output is quoted whole.
 
 ``--quick`` shrinks everything (trials 50,500; 1 mealpy trial; smaller script arguments) for a
@@ -65,10 +67,15 @@ def time_algorithm(name: str, counts, repeats: int = 3) -> dict:
     rows = {}
     compile_s = None
     for n in counts:
-        keys = core.trial_keys(0, n)
-        # the level jiwoa's default compile="auto" picks for this batch (jiwoa.compilation)
+        # the level and the blocks of jiwoa's defaults (compile="auto", block="auto")
         level = compilation.choose_level("auto", "population", core.batch_work(opt, problem, n))
-        compiled, info = core.run_batch_program.compile(level, opt, keys, problem, params)
+        block = core.block_trials(opt, problem, n)
+        keys = core.trial_keys(0, -(-n // block) * block if block else n)
+        if block:
+            compiled, info = core.run_blocks_program.compile(level, opt, block, "full", keys,
+                                                             problem, params)
+        else:
+            compiled, info = core.run_batch_program.compile(level, opt, keys, problem, params)
         if compile_s is None:
             compile_s = info.seconds
         state, _ = jax.block_until_ready(compiled(keys, problem, params))   # warm-up
@@ -234,6 +241,8 @@ def main() -> None:
         ("Host objectives (NumPy and Python functions) against mealpy",
          ["benchmarks/host_objective.py"] + (["--quick"] if quick else [])
          + (["--skip-mealpy"] if args.skip_mealpy else [])),
+        ("Scaling in the number of trials: blocks against one vmap, peak memory",
+         ["benchmarks/scaling.py"] + (["--quick"] if quick else [])),
     ]
     if quick:
         scripts = scripts[1:]   # the full table takes about a minute even at its best
