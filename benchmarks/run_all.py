@@ -24,8 +24,8 @@ Sections (each measured in this run, on this machine):
    compile time of every program (``compile_breakdown.py``) and host objectives against mealpy
    (``host_objective.py``: a NumPy Rosenbrock in ``objective="numpy"``, ``"python"`` and
    ``"jax"`` mode beside mealpy's ``OriginalWOA``, and a simulator that sleeps 1 ms per call)
-   and the scaling of time per trial and peak memory up to 500,000 trials (``scaling.py``);
-   their output is quoted whole.
+   the scaling of time per trial and peak memory up to 500,000 trials (``scaling.py``) and the
+   batch layout study (``layout.py``); their output is quoted whole.
 
 ``--quick`` shrinks everything (trials 50,500; 1 mealpy trial; smaller script arguments) for a
 smoke run; RESULTS.md says which mode produced it.
@@ -243,6 +243,8 @@ def main() -> None:
          + (["--skip-mealpy"] if args.skip_mealpy else [])),
         ("Scaling in the number of trials: blocks against one vmap, peak memory",
          ["benchmarks/scaling.py"] + (["--quick"] if quick else [])),
+        ("Batch layout: the trial axis leading against minor",
+         ["benchmarks/layout.py"] + (["--trials", "500", "--steps", "100"] if quick else [])),
     ]
     if quick:
         scripts = scripts[1:]   # the full table takes about a minute even at its best
