@@ -25,7 +25,8 @@ Sections (each measured in this run, on this machine):
    (``host_objective.py``: a NumPy Rosenbrock in ``objective="numpy"``, ``"python"`` and
    ``"jax"`` mode beside mealpy's ``OriginalWOA``, and a simulator that sleeps 1 ms per call)
    the scaling of time per trial and peak memory up to 500,000 trials (``scaling.py``) and the
-   batch layout study (``layout.py``); their output is quoted whole.
+   batch layout study (``layout.py``) and one big population (``big_population.py``); their
+   output is quoted whole.
 
 ``--quick`` shrinks everything (trials 50,500; 1 mealpy trial; smaller script arguments) for a
 smoke run; RESULTS.md says which mode produced it.
@@ -245,6 +246,9 @@ def main() -> None:
          ["benchmarks/scaling.py"] + (["--quick"] if quick else [])),
         ("Batch layout: the trial axis leading against minor",
          ["benchmarks/layout.py"] + (["--trials", "500", "--steps", "100"] if quick else [])),
+        ("One big population: vmap of one trial against the plain run",
+         ["benchmarks/big_population.py"] + (["--shapes", "4096x100", "--steps", "50"]
+                                             if quick else [])),
     ]
     if quick:
         scripts = scripts[1:]   # the full table takes about a minute even at its best
