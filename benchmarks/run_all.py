@@ -24,9 +24,11 @@ Sections (each measured in this run, on this machine):
    compile time of every program (``compile_breakdown.py``) and host objectives against mealpy
    (``host_objective.py``: a NumPy Rosenbrock in ``objective="numpy"``, ``"python"`` and
    ``"jax"`` mode beside mealpy's ``OriginalWOA``, and a simulator that sleeps 1 ms per call)
-   the scaling of time per trial and peak memory up to 500,000 trials (``scaling.py``) and the
-   batch layout study (``layout.py``) and one big population (``big_population.py``); their
-   output is quoted whole.
+   the scaling of time per trial and peak memory up to 500,000 trials (``scaling.py``), the
+   batch layout study (``layout.py``), one big population (``big_population.py``) and jiwoa
+   against its JAX peer evosax (``peers.py``: PSO, GA against SimpleGA, evosax's DE alone, on
+   many small trials and on one population of 4,096; evosax from the ``[peers]`` extra, the
+   script says so and times jiwoa alone without it); their output is quoted whole.
 
 ``--quick`` shrinks everything (trials 50,500; 1 mealpy trial; smaller script arguments) for a
 smoke run; RESULTS.md says which mode produced it.
@@ -249,6 +251,8 @@ def main() -> None:
         ("One big population: vmap of one trial against the plain run",
          ["benchmarks/big_population.py"] + (["--shapes", "4096x100", "--steps", "50"]
                                              if quick else [])),
+        ("Against evosax (JAX peer): PSO, GA / SimpleGA, DE; many trials and one big population",
+         ["benchmarks/peers.py"] + (["--quick"] if quick else [])),
     ]
     if quick:
         scripts = scripts[1:]   # the full table takes about a minute even at its best
