@@ -54,8 +54,9 @@ What differs in the work (read from evosax 0.3.2's source,
   sum for the base vector, which is computed and then discarded when elitism is on), so its cost
   per step grows as N^2: noticeable at population 4,096.
 * Per step evosax also computes its metrics dictionary in ``tell`` (discarded here, so XLA
-  removes it) and maps NaN fitness to +inf; jiwoa records its per-step trace (best-so-far and
-  a mean fitness with ``diagnostics=False``).
+  removes it) and maps NaN fitness to +inf; jiwoa records a small per-step trace (best-so-far,
+  mean fitness and a schedule value such as PSO's inertia; ``diagnostics=False`` where the
+  algorithm has that option: IWOA, WOA).
 
 evosax's default hyperparameters are used throughout (they are sensible for the sphere; its
 SimpleGA's mutation std 1.0 is small against a box of width 200, which the median final value
