@@ -60,7 +60,7 @@ What differs in the work (read from evosax 0.3.2's source,
 
 evosax's default hyperparameters are used throughout (they are sensible for the sphere; its
 SimpleGA's mutation std 1.0 is small against a box of width 200, which the median final value
-shows). evosax is optional (``pip install -e '.[bench]'``); without it the script prints jiwoa's
+shows). evosax is optional (``pip install -e '.[peers]'``); without it the script prints jiwoa's
 rows and says so.
 """
 
@@ -238,7 +238,7 @@ def main() -> None:
           f"{env['numpy']}, evosax {version or 'not installed'}; {env['device']} x "
           f"{env['num_devices']}; {os.cpu_count()} CPU cores; {env['platform']}")
     if version is None:
-        print("evosax is not installed (pip install -e '.[bench]'): jiwoa's rows only, "
+        print("evosax is not installed (pip install -e '.[peers]'): jiwoa's rows only, "
               "no comparison")
     for key in ("a", "b") if args.regime == "both" else (args.regime,):
         print(f"\nregime {key.upper()} ...", flush=True)
