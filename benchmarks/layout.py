@@ -98,8 +98,9 @@ def main() -> None:
             same = "identical"
         else:
             t = int(np.argmax(differs))
-            rel = np.max(np.abs(a_curve[:, t] - b_curve[:, t])
-                         / np.maximum(np.abs(a_curve[:, t]), 1e-300))
+            a64, b64 = a_curve[:, t].astype(np.float64), b_curve[:, t].astype(np.float64)
+            rel = np.max(np.abs(a64 - b64)
+                         / np.maximum(np.abs(a64), 1e-300))
             same = f"first differ at step {t} (rel {rel:.1e})"
         n = args.trials
         print(f"| {name} | {1e3 * a_s / n:.3f} | {1e3 * b_s / n:.3f} | {a_s / b_s:.2f} | {same} |",
