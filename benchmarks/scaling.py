@@ -29,7 +29,6 @@ import argparse
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -101,7 +100,6 @@ def main() -> None:
     if big:
         plan.append((names[0], big, "blocks-curve"))
     for name, n, mode in plan:
-        started = time.perf_counter()
         r = run_child(name, n, mode, args.repeats if n < 50_000 else 1)
         if "error" in r:
             print(f"| {name} | {n:,} | {mode} | - | - | failed: {r['error']} | | | |", flush=True)
@@ -112,7 +110,6 @@ def main() -> None:
         print(f"| {name} | {n:,} | {mode} | {r['block'] or '-'} | {r['compile_s']:.1f} | "
               f"{ms:.3f} | {ratio:.2f}x | {r['peak_mib']:.0f} | {r['median_final']:.3g} |",
               flush=True)
-        del started
     print()
     print("ms / trial: median of the timed executions over the trial count (compile apart). "
           "\"vs 5k-equivalent row\": this row's ms / trial over the same layout's at the "

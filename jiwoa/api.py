@@ -6,6 +6,7 @@ Above the algorithm registry in the house (it looks algorithms up by name), so t
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable
 
 import jax
@@ -105,7 +106,7 @@ def minimize(
         host.check_host(fun, objective, lower, upper, dt)
     name = getattr(fun, "__name__", "fun")
     fitness = fun if objective == "jax" else host.host_fitness(fun, objective, lower.shape[0], dt)
-    problem = box_problem(bounds, fitness, name=name)
+    problem = dataclasses.replace(box, fitness=fitness, name=name)
     # a host objective runs on one device: its callback is called once per step, for all trials
     devices = None if objective == "jax" else sharding.trial_devices()[:1]
     chunked = rules.any or callback is not None or progress
@@ -120,8 +121,9 @@ def minimize(
                                   dtype=dt, compile=compile, devices=devices)
         stop_step = np.full(num_trials, optimizer.num_steps, np.int32)
         reasons = ["num_steps"] * num_trials
-        messages = [f"num_steps reached: {optimizer.num_steps} steps ({int(n)} evaluations)"
-                    for n in np.asarray(state.num_evals)]
+        ran = stopping.Stop(stopped=None, reason=np.zeros(num_trials, np.int32), step=stop_step,
+                            evals=np.asarray(state.num_evals), ref_best=None, since=None)
+        messages = stopping.stop_messages(ran, rules, optimizer.num_steps)
     if objective != "jax":
         fitness.raise_if_failed()
     to_np = lambda tree: jax.tree_util.tree_map(np.asarray, tree)  # noqa: E731

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from jiwoa import algorithms, compilation, problems
-from jiwoa.stopping import StopRules
+from jiwoa.stopping import StopRules, check_budget
 from jiwoa.experiments import cells
 from jiwoa.experiments.study import Arm
 from jiwoa.experiments.toml_values import check_value, read_toml
@@ -123,16 +123,15 @@ def _parse_stop(raw: Any, where: str) -> tuple:
         if key in raw:
             out.append((key, check_value(raw[key], kind, f"stop.{key}", where=where,
                                          error=ConfigError, low=low)))
-    if "stall" in raw:
+    if "stall" in raw:   # the rule's own check (jiwoa.stopping.StopRules), named for the file
         value = raw["stall"]
-        ok = (isinstance(value, list) and len(value) == 2 and isinstance(value[0], int)
-              and not isinstance(value[0], bool) and value[0] >= 1
-              and isinstance(value[1], (int, float)) and not isinstance(value[1], bool)
-              and 0 <= value[1] < float("inf"))
-        if not ok:
-            raise ConfigError(f"{where}: [stop] key 'stall' must be [steps, tol]: an integer "
-                              f">= 1 and a finite number >= 0; got {value!r}")
-        out.append(("stall", (int(value[0]), float(value[1]))))
+        try:
+            if not isinstance(value, list):
+                raise ValueError(f"a list; got {value!r}")
+            rules = StopRules(stall=value)
+        except ValueError as err:
+            raise ConfigError(f"{where}: [stop] key 'stall' must be [steps, tol]: {err}") from None
+        out.append(("stall", rules.stall))
     return tuple(out)
 
 
@@ -245,9 +244,9 @@ def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
         for arm in checked:
             optimizer, _ = arm.build(values.get("population_size", 30),
                                      values.get("num_steps", 500))
-            initial = optimizer.population_size
-            if rules.max_evals is not None and rules.max_evals < initial:
-                raise ConfigError(f"{where}: [stop] key 'max_evals' must be >= the {initial} "
-                                  f"evaluations of arm {arm.label!r}'s initial population")
+            try:   # every algorithm evaluates its whole initial population once
+                check_budget(rules, optimizer.population_size, arm.label)
+            except ValueError as err:
+                raise ConfigError(f"{where}: [stop] key {err}") from None
     return ExperimentConfig(arms=tuple(checked), functions=tuple(functions), source=where,
                             stop=stop, **values)
