@@ -51,6 +51,22 @@ def test_guide_selection_matches_inverse_cdf(seed):
     assert got.min() >= 0 and got.max() < K
 
 
+@pytest.mark.parametrize("q", [0.1, 1e-4])
+def test_guide_search_counts_like_the_dense_comparison(q):
+    """Above the dense limit the guides come from a binary search in the sorted cdf: the same
+    integers as the dense count, also for k = 4,096, q = 0.1, whose float32 cdf (a parallel
+    prefix sum) is not monotone in its flat tail."""
+    k = 4096
+    p = mod.guide_probabilities(k, q, jnp.float32)
+    cdf = jnp.cumsum(p)
+    u = jnp.concatenate([jax.random.uniform(jax.random.key(0), (k - 3,)),
+                         jnp.asarray([0.0, 1.0 - 2.0**-23, 0.999999])])
+    got = np.asarray(_select(p, u))
+    want = np.minimum(np.sum(np.asarray(cdf)[None, :] <= np.asarray(u * cdf[-1])[:, None],
+                             axis=1), k - 1)
+    np.testing.assert_array_equal(got, want)
+
+
 def test_guide_selection_never_picks_a_zero_weight_rank():
     # q = 1e-4: only rank 0 has weight; even u just below 1 must choose it
     with jax.enable_x64(True):
@@ -89,7 +105,7 @@ def test_gaussian_sampling_matches_the_kernel(seed):
 
 
 def test_gaussian_sampling_large_archive_path():
-    """Archives above the unroll limit take the pairwise-halving sum: same numbers."""
+    """Archives above the unroll limit take the sorted prefix-sum form: same numbers."""
     rng = np.random.default_rng(5)
     k = mod._UNROLL_MAX_ARCHIVE + 7
     archive = rng.uniform(-1, 1, (k, 3))
@@ -102,6 +118,82 @@ def test_gaussian_sampling_large_archive_path():
     want, want_sigma = aco_np.sample_solutions(archive, guides, z, 0.85, lo, hi)
     np.testing.assert_allclose(np.asarray(sigma), want_sigma, rtol=1e-12)
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12)
+
+
+_sum_sorted = jax.jit(mod._sum_abs_deviation_sorted)
+
+
+def _direct_sum(archive, centres):  # float64 NumPy: sum_e |s_e - v| term by term
+    a, c = np.asarray(archive, np.float64), np.asarray(centres, np.float64)
+    return np.abs(a[None, :, :] - c[:, None, :]).sum(axis=1)
+
+
+@given(seed=st.integers(0, 2**31 - 1))
+def test_sorted_deviation_sum_equals_the_direct_sum_with_ties(seed):
+    """Guides are archive members, archives hold duplicates: the prefix-sum form is exact to
+    rounding (float64), whatever the split among tied entries."""
+    rng = np.random.default_rng(seed)
+    archive = rng.integers(-3, 4, (70, 3)).astype(np.float64)  # many ties per coordinate
+    centres = np.concatenate([archive[rng.integers(0, 70, 9)], rng.uniform(-4, 4, (2, 3))])
+    with jax.enable_x64(True):
+        got = np.asarray(_sum_sorted(jnp.asarray(archive), jnp.asarray(centres)))
+    np.testing.assert_allclose(got, _direct_sum(archive, centres), rtol=1e-13, atol=1e-12)
+    assert np.all(got >= 0)
+
+
+def test_sorted_deviation_sum_keeps_a_converged_spread_in_float32():
+    """An archive converged far from the origin (offset 300, spread 1e-3) in float32: the sum
+    keeps its spread (the column is shifted by its median before the prefix sums)."""
+    rng = np.random.default_rng(2)
+    archive = (300.0 + 1e-3 * rng.normal(size=(200, 4))).astype(np.float32)
+    archive[:3] = archive[3]  # identical members: their mutual terms are 0
+    centres = archive[rng.integers(0, 200, 16)]
+    got = np.asarray(_sum_sorted(jnp.asarray(archive), jnp.asarray(centres)))
+    assert got.dtype == np.float32
+    np.testing.assert_allclose(got, _direct_sum(archive, centres), rtol=2e-4)
+    same = np.full((100, 2), 7.25, np.float32)  # every term 0: exactly 0, never below
+    assert np.all(np.asarray(_sum_sorted(jnp.asarray(same), jnp.asarray(same[:5]))) == 0)
+
+
+@pytest.mark.parametrize("n", [13, 60, 100, 200])
+def test_stable_order_equals_the_dense_ranks(n):
+    """Both sides of the switch give the same indices as ranking by one dense comparison, with
+    ties, infinities and both signed zeros (the sort's comparator orders -0.0 before 0.0)."""
+    rng = np.random.default_rng(n)
+    order = jax.jit(mod.stable_order, static_argnums=1)
+    dense = jax.jit(lambda f, c: mod._order(mod.stable_ranks(f), c), static_argnums=1)
+    for _ in range(5):
+        f = rng.integers(-2, 3, n).astype(np.float32)
+        f[rng.integers(0, n, 4)] = np.inf
+        f[rng.integers(0, n, 3)] = -0.0
+        for count in (n // 2, n):
+            want = np.asarray(dense(jnp.asarray(f), count))
+            np.testing.assert_array_equal(np.asarray(order(jnp.asarray(f), count)), want)
+            np.testing.assert_array_equal(want, np.argsort(f + 0.0, kind="stable")[:count])
+
+
+def test_large_archive_step_matches_numpy_transcription():
+    """k = 80 > 64 (sorted sums, sorted ranks) from an unsorted archive: a whole step
+    against the NumPy transcription."""
+    k, dims = 80, 3
+    with jax.enable_x64(True):
+        base = jiwoa.problems.get("F4").with_dtype("float64")
+        problem = jiwoa.Problem(base.fitness, base.lower[:dims], base.upper[:dims], "F4-3d")
+        opt = mod.make(k, 20)
+        params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64),
+                                        mod.SPEC.params(q=0.3, xi=0.85))
+        state = opt.init(jax.random.key(4), problem, params)
+        key = jax.random.key(9)
+        new_state, _ = jax.jit(opt.step)(key, state, problem, params)
+        u, z = _draw(key, k, dims, jnp.float64)
+    lo, hi = np.asarray(problem.lower), np.asarray(problem.upper)
+    archive, fit, _, best_pos, best_f = aco_np.step(
+        np.asarray(state.positions), np.asarray(state.fitness), np.asarray(state.best_position),
+        float(state.best_fitness), np.asarray(u), np.asarray(z), 0.3, 0.85, lo, hi,
+        functions_np.rastrigin)
+    np.testing.assert_allclose(np.asarray(new_state.positions), archive, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(new_state.fitness), fit, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(float(new_state.best_fitness), best_f, rtol=1e-12)
 
 
 @given(seed=st.integers(0, 2**31 - 1))

@@ -67,7 +67,7 @@ from jiwoa.ops.random import materialize, threefry_words, uniform_from_bits
 
 __all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC",
            "make", "rank_weights", "guide_probabilities", "select_guides", "sample_solutions",
-           "update_archive", "stable_ranks", "ants_per_iteration"]
+           "update_archive", "stable_ranks", "stable_order", "ants_per_iteration"]
 
 
 class Config(NamedTuple):
@@ -152,12 +152,29 @@ def select_guides(probabilities: jax.Array, u: jax.Array) -> jax.Array:
 
     Rank ``l`` is the first with ``u * total < cdf_l`` (``total`` = the last cdf entry, so a
     rounding shortfall of the cdf below 1 cannot select past the end); ranks of zero weight
-    are never chosen. One ``[m, k]`` comparison: k is the population size.
+    are never chosen.
+
+    The rank is the count ``#{l : cdf_l <= u * total}``: one ``[m, k]`` comparison while
+    ``m k`` is at most ``_DENSE_GUIDE_MAX_ENTRIES``. Above that the same count is a binary search
+    (``searchsorted``) in a sorted copy of the cdf. The copy is needed because XLA computes a
+    cumulative sum by a parallel prefix scan, which need not be monotone to the last ulp
+    (k = 4,096 with q = 0.1 gives a cdf that decreases somewhere in its flat tail), and a search
+    in the cdf itself would then not count the same entries.
     """
     cdf = jnp.cumsum(probabilities)
     target = u * cdf[-1]
-    rank = jnp.sum(cdf[None, :] <= target[:, None], axis=1, dtype=jnp.int32)
-    return jnp.minimum(rank, probabilities.shape[0] - 1)
+    k = probabilities.shape[0]
+    if k * target.shape[0] <= _DENSE_GUIDE_MAX_ENTRIES:
+        rank = jnp.sum(cdf[None, :] <= target[:, None], axis=1, dtype=jnp.int32)
+    else:
+        rank = jnp.searchsorted(jnp.sort(cdf), target, side="right").astype(jnp.int32)
+    return jnp.minimum(rank, k - 1)
+
+
+# ``select_guides`` compares densely up to this many [m, k] entries (the k = m = 30 of the
+# paper's runs: 900), by a binary search above. At k = m = 4,096 on this 2-core CPU the dense
+# count took 56 ms, the sort and search under 1 ms.
+_DENSE_GUIDE_MAX_ENTRIES = 1 << 16
 
 
 def sample_solutions(archive: jax.Array, guides: jax.Array, z: jax.Array, xi, lower: jax.Array,
@@ -174,27 +191,71 @@ def sample_solutions(archive: jax.Array, guides: jax.Array, z: jax.Array, xi, lo
 
 
 # Archives up to this size sum |s_e - s_l| over e as one unrolled elementwise expression; larger
-# ones reduce a [m, k, D] block by pairwise halving. On this 2-core CPU (50 trials x 500 steps,
-# k = m = D = 30, float64) the sum alone takes 0.08 s unrolled, 0.25 s by halving and a plain
-# jnp.sum(..., axis=1) over the [m, k, D] block 0.5 s: XLA's CPU reduction over a short middle
-# axis is slow, an elementwise fusion with k inputs is not. 64 keeps the unrolled program small.
+# ones use the archive sorted per coordinate (``_sum_abs_deviation_sorted``). On this 2-core CPU
+# (50 trials x 500 steps, k = m = D = 30, float64) the sum alone takes 0.08 s unrolled, 0.25 s by
+# pairwise halving of a [m, k, D] block and a plain jnp.sum(..., axis=1) over that block 0.5 s:
+# XLA's CPU reduction over a short middle axis is slow, an elementwise fusion with k inputs is
+# not. 64 keeps the unrolled program small. Above it every O(m k D) form is the wrong order: at
+# k = m = 4,096 in 100-D the [m, k, D] block has 1.7e9 elements (6.7 GB in float32) and took 92%
+# of a 4.1 s step; the sorted form is O(k D log k + m D log k).
 _UNROLL_MAX_ARCHIVE = 64
 
 
 def _sum_abs_deviation(archive: jax.Array, centres: jax.Array) -> jax.Array:
     """``sum_e |archive[e] - centres[j]|`` per coordinate: ``[k, D], [m, D] -> [m, D]``."""
     k = archive.shape[0]
-    if k <= _UNROLL_MAX_ARCHIVE:
-        total = jnp.abs(archive[0][None, :] - centres)
-        for e in range(1, k):  # static unroll over the archive rows (k <= 64)
-            total = total + jnp.abs(archive[e][None, :] - centres)
-        return total
-    block = jnp.abs(archive[None, :, :] - centres[:, None, :])  # [m, k, D]
-    while block.shape[1] > 1:  # log2(k) static halvings
-        half = block.shape[1] // 2
-        paired = block[:, :half] + block[:, half:2 * half]
-        block = jnp.concatenate([paired, block[:, 2 * half:]], axis=1)
-    return block[:, 0]
+    if k > _UNROLL_MAX_ARCHIVE:
+        return _sum_abs_deviation_sorted(archive, centres)
+    total = jnp.abs(archive[0][None, :] - centres)
+    for e in range(1, k):  # static unroll over the archive rows (k <= 64)
+        total = total + jnp.abs(archive[e][None, :] - centres)
+    return total
+
+
+def _sum_abs_deviation_sorted(archive: jax.Array, centres: jax.Array) -> jax.Array:
+    """``_sum_abs_deviation`` from the archive sorted per coordinate and its prefix sums.
+
+    Per coordinate, with the archive column sorted, ``c`` the number of entries below the
+    centre ``v``, ``P`` their sum and ``T`` the column's total::
+
+        sum_e |s_e - v| = (c v - P) + ((T - P) - (k - c) v) = v (2c - k) + T - 2P
+
+    (entries equal to ``v`` add 0 on either side, so any split among ties gives the same sum).
+    The column is shifted by its middle sorted entry first, so the prefix sums carry the
+    archive's spread, not its offset from the origin (a converged archive far from 0 would
+    otherwise lose its spread to cancellation); the median also minimises the sum of absolute
+    deviations, so the shifted total bounds the rounding relative to the result. The sum is the
+    same as the direct one to rounding, not bit for bit (prefix sums associate differently); a
+    rounding below zero, possible only where every term is about 0, is clamped to 0.
+    """
+    k = archive.shape[0]
+    ordered = _sort_rows(archive.T)  # [D, k]: each coordinate's archive column, ascending
+    middle = ordered[:, k // 2]  # [D]
+    prefix = jnp.cumsum(ordered - middle[:, None], axis=1)
+    prefix = jnp.concatenate([jnp.zeros_like(prefix[:, :1]), prefix], axis=1)  # [D, k + 1]
+    below = jax.vmap(lambda row, v: jnp.searchsorted(row, v, side="left"))(
+        ordered, centres.T)  # [D, m]: the counts c
+    partial = jnp.take_along_axis(prefix, below, axis=1)  # [D, m]: the sums P
+    v = centres.T - middle[:, None]
+    total = v * (2 * below - k).astype(v.dtype) + prefix[:, k:] - 2.0 * partial
+    return jnp.maximum(total, 0.0).T
+
+
+def _sort_rows(x: jax.Array) -> jax.Array:
+    """``jnp.sort(x, axis=1)`` for finite floats, by sorting their bit patterns as integers.
+
+    A float's bits, with the magnitude bits flipped where the sign bit is set, are a signed
+    integer in the same order as the float (-0.0 just before 0.0). XLA's CPU sort compares
+    integers much faster than floats (whose comparator first maps them to that order itself):
+    a [100, 4,096] float32 sort took 16 ms this way against 66 ms by ``jnp.sort`` on this
+    2-core CPU, and sorting along the minor axis (rows) is twice as fast as along columns.
+    """
+    itype = jnp.int64 if x.dtype == jnp.float64 else jnp.int32
+    flip = jnp.asarray(jnp.iinfo(itype).max, itype)
+    bits = jax.lax.bitcast_convert_type(x, itype)
+    keys = jnp.sort(bits ^ ((bits >> (8 * x.dtype.itemsize - 1)) & flip), axis=1)
+    return jax.lax.bitcast_convert_type(keys ^ ((keys >> (8 * x.dtype.itemsize - 1)) & flip),
+                                        x.dtype)
 
 
 def stable_ranks(fitness: jax.Array) -> jax.Array:
@@ -218,6 +279,26 @@ def _order(ranks: jax.Array, count: int) -> jax.Array:
                    axis=1, dtype=jnp.int32)
 
 
+# Up to this many values ``stable_order`` ranks by one dense comparison; above it by a stable
+# sort. Measured on this 2-core CPU (vmapped, 2,000 / 1,200 / 1 trials): n = 64 dense 20.8 ms,
+# sort 19.2; n = 96 dense 43.7, sort 16.4; n = 8,192 dense 174 ms, sort 1.4. So the k = 30
+# archives of the paper's runs (2k = 60) keep the dense program.
+_DENSE_RANK_MAX = 64
+
+
+def stable_order(fitness: jax.Array, count: int) -> jax.Array:
+    """Indices of the ``count`` smallest entries in stable ascending order (ties: lower index).
+
+    Equal to ``_order(stable_ranks(fitness), count)``, integer for integer: above
+    ``_DENSE_RANK_MAX`` entries it is a stable ``argsort``. Its comparator orders -0.0 before
+    0.0 where ``<`` does not, so zeros are made +0.0 first; fitness holds no NaN (mapped to +inf).
+    """
+    if fitness.shape[0] <= _DENSE_RANK_MAX:
+        return _order(stable_ranks(fitness), count)
+    canonical = jnp.where(fitness == 0, jnp.zeros((), fitness.dtype), fitness)
+    return jnp.argsort(canonical, stable=True)[:count].astype(jnp.int32)
+
+
 def update_archive(archive: jax.Array, fitness: jax.Array, new: jax.Array,
                    new_fitness: jax.Array) -> tuple[jax.Array, jax.Array]:
     """The best ``k`` of archive + new, sorted by fitness (Socha & Dorigo 2008).
@@ -228,7 +309,7 @@ def update_archive(archive: jax.Array, fitness: jax.Array, new: jax.Array,
     k = archive.shape[0]
     both = jnp.concatenate([archive, new], axis=0)
     both_fitness = jnp.concatenate([fitness, new_fitness])
-    keep = _order(stable_ranks(both_fitness), k)
+    keep = stable_order(both_fitness, k)
     return both[keep], both_fitness[keep]
 
 
@@ -301,7 +382,7 @@ def _iteration(archive, fitness, best_position, best_fitness, u, z, problem, par
     dtype = archive.dtype
     lower, upper = problem.lower, problem.upper
     # rank the archive (it is sorted already after the first step; init keeps the drawn order)
-    order = _order(stable_ranks(fitness), k)
+    order = stable_order(fitness, k)
     ranks = select_guides(guide_probabilities(k, params.q, dtype), u)
     new, sigma = sample_solutions(archive, order[ranks], z, params.xi, lower, upper)
     new_fitness = problem.evaluate(new)
