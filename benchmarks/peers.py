@@ -14,7 +14,9 @@ Two regimes, both on the sphere sum_i x_i^2 over the box [-100, 100]^D (F1's box
 * B, "one big population": population 4,096, 100-D, 200 steps, 1 trial; the same two programs
   with one trial (jiwoa's Problem built as ``jiwoa.Problem(sphere, lower, upper)``).
 
-Rows: jiwoa ``pso`` against evosax ``PSO``; jiwoa ``ga`` against evosax ``SimpleGA``; evosax
+Rows: jiwoa ``pso`` against evosax ``PSO``, and jiwoa ``pso`` with ``coefficients="scalar"``
+(one r1, r2 per particle, evosax's draws; still with jiwoa's clamp and walls) against it too;
+jiwoa ``ga`` against evosax ``SimpleGA``; evosax
 ``DE`` alone (jiwoa has no DE); jiwoa ``iwoa`` and ``woa`` alone for reference. Every program
 is compiled first (compile seconds reported apart: jiwoa's ``lower().compile()`` at its level,
 evosax's ``jax.jit(...).lower().compile()`` at JAX's default level), run once to warm up, then
@@ -94,12 +96,16 @@ QUICK = {
     "a": {"pop": 30, "dims": 30, "steps": 100, "trials": 200},
     "b": {"pop": 1024, "dims": 50, "steps": 100, "trials": 1},
 }
-# (label, library, algorithm, pair): pair names the comparison a row belongs to
-ROWS = [("jiwoa pso", "jiwoa", "pso", "pso"), ("evosax PSO", "evosax", "PSO", "pso"),
-        ("jiwoa ga", "jiwoa", "ga", "ga"), ("evosax SimpleGA", "evosax", "SimpleGA", "ga"),
-        ("evosax DE (no jiwoa DE)", "evosax", "DifferentialEvolution", None),
-        ("jiwoa iwoa (reference)", "jiwoa", "iwoa", None),
-        ("jiwoa woa (reference)", "jiwoa", "woa", None)]
+# (label, library, algorithm, jiwoa config options, the evosax row a jiwoa row is compared with)
+ROWS = [("jiwoa pso", "jiwoa", "pso", {}, "evosax PSO"),
+        ("jiwoa pso, scalar r1 r2 (evosax's draws)", "jiwoa", "pso",
+         {"coefficients": "scalar"}, "evosax PSO"),
+        ("evosax PSO", "evosax", "PSO", {}, None),
+        ("jiwoa ga", "jiwoa", "ga", {}, "evosax SimpleGA"),
+        ("evosax SimpleGA", "evosax", "SimpleGA", {}, None),
+        ("evosax DE (no jiwoa DE)", "evosax", "DifferentialEvolution", {}, None),
+        ("jiwoa iwoa (reference)", "jiwoa", "iwoa", {}, None),
+        ("jiwoa woa (reference)", "jiwoa", "woa", {}, None)]
 
 
 def evosax_version():
@@ -111,11 +117,12 @@ def evosax_version():
         return None
 
 
-def build_jiwoa(name: str, pop: int, dims: int, steps: int, trials: int):
+def build_jiwoa(name: str, pop: int, dims: int, steps: int, trials: int, **options):
     """jiwoa's compiled batch for ``trials`` trials: ``(run, compile_s, level)``; ``run()``
     returns the final best value of each trial."""
     spec = jiwoa.algorithms.get(name)
-    options = {"diagnostics": False} if "diagnostics" in spec.config_fields else {}
+    if "diagnostics" in spec.config_fields:
+        options = {"diagnostics": False, **options}
     opt = spec.make(pop, steps, **options)
     problem = jiwoa.Problem(sphere, np.full(dims, LOWER, np.float32),
                             np.full(dims, UPPER, np.float32), name="sphere")
@@ -165,13 +172,15 @@ def build_evosax(name: str, pop: int, dims: int, steps: int, trials: int):
 def measure(regime: dict, repeats: int, have_evosax: bool) -> list[dict]:
     pop, dims, steps, trials = (regime[k] for k in ("pop", "dims", "steps", "trials"))
     rows = []
-    for label, lib, name, pair in ROWS:
+    for label, lib, name, options, versus in ROWS:
         if lib == "evosax" and not have_evosax:
             continue
-        build = build_jiwoa if lib == "jiwoa" else build_evosax
-        run, compile_s, level = build(name, pop, dims, steps, trials)
+        if lib == "jiwoa":
+            run, compile_s, level = build_jiwoa(name, pop, dims, steps, trials, **options)
+        else:
+            run, compile_s, level = build_evosax(name, pop, dims, steps, trials)
         best = np.asarray(jax.block_until_ready(run()))   # warm-up
-        rows.append({"label": label, "lib": lib, "pair": pair, "run": run, "level": level,
+        rows.append({"label": label, "lib": lib, "versus": versus, "run": run, "level": level,
                      "compile_s": compile_s, "times": [],
                      "median_final": float(np.median(best))})
         print(f"  compiled {label}: {compile_s:.2f} s", flush=True)
@@ -207,15 +216,15 @@ def print_regime(key: str, regime: dict, rows: list[dict], repeats: int) -> None
         table.append(cells)
     print(report.markdown_table(header, table))
     print()
-    for pair in ("pso", "ga"):
-        ours = [r for r in rows if r["pair"] == pair and r["lib"] == "jiwoa"]
-        theirs = [r for r in rows if r["pair"] == pair and r["lib"] == "evosax"]
-        if ours and theirs:
-            ratio = ours[0]["evals_per_s"] / theirs[0]["evals_per_s"]
-            print(f"regime {key.upper()}, {ours[0]['label']} / {theirs[0]['label']} evals/s: "
+    by_label = {row["label"]: row for row in rows}
+    for ours in rows:
+        theirs = by_label.get(ours["versus"])
+        if theirs is not None:
+            ratio = ours["evals_per_s"] / theirs["evals_per_s"]
+            print(f"regime {key.upper()}, {ours['label']} / {theirs['label']} evals/s: "
                   f"{ratio:.2f}x (target >= {TARGET}x: {'met' if ratio >= TARGET else 'NOT met'})"
-                  f"; median final {report.fmt(ours[0]['median_final'])} against "
-                  f"{report.fmt(theirs[0]['median_final'])}")
+                  f"; median final {report.fmt(ours['median_final'])} against "
+                  f"{report.fmt(theirs['median_final'])}")
 
 
 def main() -> None:

@@ -84,19 +84,22 @@ def _problem():
 
 
 @pytest.mark.parametrize("t", [0, 7, 19])
-def test_step_matches_numpy(t):
-    """A whole step: draws, inertia weight, velocity clamp, clipping, personal and global best."""
+@pytest.mark.parametrize("coefficients", ["vector", "scalar"])
+def test_step_matches_numpy(t, coefficients):
+    """A whole step: draws, inertia weight, velocity clamp, clipping, personal and global best.
+    ``coefficients="scalar"``: one r1, r2 per particle (N hashes), the same for every dimension."""
     T = 20
     params = mod.Params()
     with jax.enable_x64(True):
-        opt = mod.make(N, T)
+        opt = mod.make(N, T, coefficients=coefficients)
         problem, p = jiwoa.core.prepare(opt, _problem(), params, "float64")
         state = opt.init(jax.random.key(1), problem, p)
         state, _ = _step(opt, jax.random.key(50), state, problem, p)  # nonzero velocities
         state = state._replace(iteration=jnp.asarray(t, jnp.int32))
         key = jax.random.key(100 + t)
         new_state, info = _step(opt, key, state, problem, p)
-        r1, r2 = mod.draw(key, N, D, jnp.float64)
+        r1, r2 = mod.draw(key, N, D if coefficients == "vector" else 1, jnp.float64)
+    r1, r2 = (np.broadcast_to(np.asarray(r), (N, D)) for r in (r1, r2))
     s = {k: np.asarray(v) for k, v in state._asdict().items()}
     w = pso_np.inertia_weight(t, T, 0.9, 0.4)
     want = pso_np.step(s["positions"], s["velocities"], s["fitness"], s["personal_best_positions"],

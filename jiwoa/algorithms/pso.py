@@ -21,6 +21,15 @@ Readings fixed here:
 * Positions are clipped to the box; a velocity component whose position was clipped is set to
   0 (the particle stops at the wall instead of pushing into it on later steps).
 
+``coefficients="scalar"`` (a named option, not the default) draws one r1 and one r2 per particle
+per step, shared over the dimensions: the variant evosax's PSO uses ("sharing r1, r2 across
+dimensions seems more robust", its source says), and Kennedy & Eberhart's 1995 pseudocode can be
+read either way. It draws N hashes per step instead of N D, which is most of the step's cost
+on a CPU (``benchmarks/peers.py`` times both beside evosax). The update is otherwise the same,
+clamp and walls included; with one coefficient per particle each particle's move is a
+combination of two fixed directions (towards p_i and towards g), so the swarm explores
+fewer directions: the canonical per-dimension draws stay the default.
+
 Budget: init evaluates the N initial particles; every step evaluates exactly the N moved
 particles. So ``num_evals = N (T + 1)``.
 """
@@ -46,10 +55,14 @@ class Config(NamedTuple):
     Attributes:
       population_size: number of particles N.
       num_steps: number of iterations T.
+      coefficients: ``"vector"`` (default): r1, r2 drawn per particle and per dimension, the
+        canonical PSO; ``"scalar"``: one r1 and one r2 per particle, shared over the
+        dimensions (evosax's variant; see the module docstring).
     """
 
     population_size: int = 30
     num_steps: int = 500
+    coefficients: str = "vector"
 
 
 class Params(NamedTuple):
@@ -100,7 +113,8 @@ def velocity_update(x, v, personal_best, best, r1, r2, w, c1, c2, vmax):
     """The clamped velocity update (Shi & Eberhart 1998; Kennedy & Eberhart 1995).
 
     Args:
-      x, v, personal_best: [N, D]; best: [D]; r1, r2: [N, D] in [0, 1); w, c1, c2: scalars;
+      x, v, personal_best: [N, D]; best: [D]; r1, r2: [N, D] (or [N, 1], one per particle)
+        in [0, 1); w, c1, c2: scalars;
       vmax: [D], the per-dimension clamp.
     Returns:
       new velocities [N, D], each component in [-vmax_d, vmax_d].
@@ -122,7 +136,8 @@ def position_update(x, v, lower, upper):
 
 def draw(key, population_size: int, num_dims: int, dtype):
     """r1 and r2, each [N, D] U(0,1) on a 2**-23 grid, from one block of N D Threefry hashes
-    (the two halves of each hash; ``jiwoa.ops.random``)."""
+    (the two halves of each hash; ``jiwoa.ops.random``). ``num_dims = 1`` gives the
+    ``coefficients="scalar"`` draws: [N, 1] from N hashes, broadcast over the dimensions."""
     first, second = threefry_words(key, population_size * num_dims)
     shape = (population_size, num_dims)
     return (uniform_from_bits(first, dtype).reshape(shape),
@@ -146,7 +161,8 @@ def step(config: Config, key, state: State, problem, params: Params):
     """Move every particle once, evaluate the N new positions; returns ``(state, StepInfo)``."""
     lower, upper = problem.lower, problem.upper
     dtype = state.positions.dtype
-    r1, r2 = draw(key, config.population_size, problem.num_dims, dtype)
+    per_particle = config.coefficients == "scalar"
+    r1, r2 = draw(key, config.population_size, 1 if per_particle else problem.num_dims, dtype)
     w = inertia_weight(state.iteration, config.num_steps, params.w_start, params.w_end)
     vmax = params.vmax_fraction * (upper - lower)
     v = velocity_update(state.positions, state.velocities, state.personal_best_positions,
@@ -179,7 +195,7 @@ SPEC = AlgorithmSpec(
     params_type=Params,
     init=init,
     step=step,
-    choices={},
+    choices={"coefficients": ("vector", "scalar")},
     ranges={"w_start": Range(0.0), "w_end": Range(0.0), "c1": Range(0.0), "c2": Range(0.0),
             # > 0: a zero clamp would freeze the swarm
             "vmax_fraction": Range(0.0, low_open=True)},
