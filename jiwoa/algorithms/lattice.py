@@ -43,10 +43,12 @@ Budget: init evaluates the N initial points, every step exactly N neighbours: N 
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops import population as pop_ops
@@ -54,6 +56,22 @@ from jiwoa.ops import population as pop_ops
 __all__ = ["Config", "Params", "OpenList", "State", "StepInfo", "init", "step",
            "SPEC", "make", "neighbour_moves", "expansion_slots", "generate_neighbours",
            "merge_open_list", "reopen"]
+
+# expansion_slots and merge_open_list use dense comparisons up to these many entries and
+# binary searches above (both paths give identical results, tested). Chosen from the whole
+# step, float32, 30-D, capacity 4N, on a loaded 2-core CPU (benchmarks/lattice_merge.py
+# --sweep; timings noisy by +-20%): the slots' search ([N, C] = 4 N^2 entries) ties the dense
+# comparison at N = 30 (3,600 entries) and is faster from N = 64 (16,384: 1 trial 84-92 us
+# against 89-112, 1,000 trials 41-87 ms against 45-107); the merge's search (C N + N^2 =
+# 5 N^2 entries) is slower at N = 30 (4,500: 48 against 39 us, 1,000 trials 28 against
+# 21 ms), about even at N = 48-64, faster from N = 128 (81,920: 135 against 170 us; at
+# N = 1,024, 1.0 ms against 7.4 ms with both searches). So the usual populations of tens
+# keep the dense code, the big ones (4,096: 67M and 84M entries) search.
+_DENSE_SLOTS_MAX_ENTRIES = 1 << 13
+_DENSE_MERGE_MAX_ENTRIES = 1 << 15
+# unrolled binary search (jnp.searchsorted's "scan_unrolled", as jiwoa.ops.bees.roulette):
+# log2(C) levels of gathers and selects with no loop overhead
+_SEARCH_METHOD = "scan_unrolled"
 
 
 class Config(NamedTuple):
@@ -63,8 +81,9 @@ class Config(NamedTuple):
       population_size: N, neighbours evaluated per step (and the number of initial points).
       num_steps: T.
       capacity_factor: the open list holds ``capacity_factor * N`` nodes (>= 1). 4 keeps the
-        list small (its merge is O(C N) per step) while it holds several steps' worth of
-        neighbours; the search is greedy, so nodes beyond the best few are rarely expanded.
+        list small (its merge is O(C N) per step for small N, O(N log C + C) for large ones)
+        while it holds several steps' worth of neighbours; the search is greedy, so nodes
+        beyond the best few are rarely expanded.
     """
 
     population_size: int = 30
@@ -142,18 +161,30 @@ def neighbour_moves(axis: jax.Array, sign: jax.Array, move: jax.Array,
     return out_axis.astype(jnp.int32), out_sign.astype(jnp.int32)
 
 
-def expansion_slots(remaining: jax.Array, num_slots: int) -> tuple[jax.Array, jax.Array,
-                                                                   jax.Array]:
+def expansion_slots(remaining: jax.Array, num_slots: int, dense: bool | None = None
+                    ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Which node and which of its due neighbours fills each of the ``num_slots`` slots.
 
     Slots go to the nodes in list order, each taking its due neighbours in turn. Returns
     ``(node [S], offset [S], taken [C])``: slot s is the ``offset``-th due neighbour of node
     ``node``; node j gives ``taken_j`` slots. Needs ``sum(remaining) >= num_slots``.
+
+    ``node`` of slot s is the number of cumulative ends ``<= s``: a dense ``[S, C]``
+    comparison when it has at most ``_DENSE_SLOTS_MAX_ENTRIES`` entries, else a binary search
+    of the slots into the (non-decreasing) ends, O(S log C). Both count the same integers, so
+    the results are identical (tested); ``dense`` forces one path (None: by the size).
     """
     end = jnp.cumsum(remaining)  # exclusive end of node j's slot range
     begin = end - remaining
     slot = jnp.arange(num_slots, dtype=end.dtype)
-    node = jnp.sum(end[None, :] <= slot[:, None], axis=1, dtype=jnp.int32)
+    if dense is None:
+        dense = num_slots * remaining.shape[0] <= _DENSE_SLOTS_MAX_ENTRIES
+    if dense:
+        node = jnp.sum(end[None, :] <= slot[:, None], axis=1, dtype=jnp.int32)
+    else:
+        # side="right": the count of ends <= s, as the dense sum; remaining >= 0 keeps the
+        # ends sorted
+        node = jnp.searchsorted(end, slot, side="right", method=_SEARCH_METHOD).astype(jnp.int32)
     offset = slot - begin[node]
     taken = jnp.clip(jnp.minimum(end, num_slots) - begin, 0, None)
     return node, offset.astype(jnp.int32), taken.astype(jnp.int32)
@@ -177,38 +208,89 @@ def generate_neighbours(open_list: OpenList, node: jax.Array, offset: jax.Array,
     return points, axis, sign, is_parent
 
 
-def merge_open_list(open_list: OpenList, new: OpenList) -> OpenList:
-    """The best C entries of ``open_list`` (sorted, capacity C) and ``new`` (N entries).
+def _before(fa, ea, fb, eb):
+    """Key ``(fitness, empty)`` of a strictly below that of b: lower fitness, or equal fitness
+    and a filled, b empty (empty slots go after filled nodes of equal fitness)."""
+    return (fa < fb) | ((fa == fb) & ~ea & eb)
 
-    Order: by the key (fitness, empty), so an empty slot comes after every filled node of
-    equal fitness (empty slots have fitness +inf); among equal keys the old entry first, then
-    the lower index (a stable sort). The old list is sorted already, so an entry's rank in the
-    merged list is its index in its own part plus the number of entries of the other part
-    before it: ``[C, N]`` and ``[N, N]`` comparisons, then one scatter of indices
-    (``jnp.argsort`` is about 3x slower on XLA's CPU backend: measured for 60 keys).
+
+def _merge_order_dense(f_old, e_old, f_new, e_new) -> jax.Array:
+    """``keep`` of :func:`merge_open_list` from ``[C, N]`` and ``[N, N]`` comparisons.
+
+    An entry's rank in the merged list is its index in its own part plus the number of
+    entries of the other part before it; then one scatter of indices (``jnp.argsort`` is
+    about 3x slower on XLA's CPU backend: measured for 60 keys).
     """
-    f_old, f_new = open_list.fitness, new.fitness
-    e_old, e_new = ~open_list.filled, ~new.filled
     capacity, count = f_old.shape[0], f_new.shape[0]
-
-    def before(fa, ea, fb, eb):  # key (fitness, empty) of a strictly below that of b
-        return (fa < fb) | ((fa == fb) & ~ea & eb)
-
     # [j, i]: new entry i strictly before old entry j (equal keys: the old entry first)
-    new_before_old = before(f_new[None, :], e_new[None, :], f_old[:, None], e_old[:, None])
+    new_before_old = _before(f_new[None, :], e_new[None, :], f_old[:, None], e_old[:, None])
     rank_old = jnp.arange(capacity, dtype=jnp.int32) + jnp.sum(new_before_old, axis=1,
                                                                dtype=jnp.int32)
     index = jnp.arange(count)
     # [i, i']: new entry i' before new entry i (equal keys: the lower index first)
     same = (f_new[None, :] == f_new[:, None]) & (e_new[None, :] == e_new[:, None])
-    new_before_new = before(f_new[None, :], e_new[None, :], f_new[:, None], e_new[:, None]) | (
+    new_before_new = _before(f_new[None, :], e_new[None, :], f_new[:, None], e_new[:, None]) | (
         same & (index[None, :] < index[:, None]))
     rank_new = (capacity - jnp.sum(new_before_old, axis=0, dtype=jnp.int32)
                 + jnp.sum(new_before_new, axis=1, dtype=jnp.int32))
     ranks = jnp.concatenate([rank_old, rank_new])
     order = jnp.zeros(capacity + count, jnp.int32).at[ranks].set(
         jnp.arange(capacity + count, dtype=jnp.int32), unique_indices=True)
-    keep = order[:capacity]
+    return order[:capacity]
+
+
+def _merge_order_sorted(f_old, e_old, f_new, e_new) -> jax.Array:
+    """``keep`` of :func:`merge_open_list` by a sort of the N new entries and a binary search
+    of each into the (sorted) old list: O(N log N + N log C + C) instead of O(C N + N^2).
+
+    1. The new entries sorted by ``(fitness, empty, index)``: ``lax.sort`` compares floats
+       in a total order that equates -0.0 and +0.0 (as ``<`` and ``==`` do), so the order is
+       the dense path's new-against-new order, ties by the lower index. (Fitness is never NaN
+       here: ``Problem.evaluate`` maps NaN to +inf.)
+    2. For the k-th new entry in that order, the old entries not after it: the first old
+       index j whose key is strictly above it (the predicate of the dense path's
+       ``new_before_old``, monotone in j as the old list is sorted), so that equal keys put
+       the old entry first. Its merged rank is that count plus k (strictly increasing in k).
+    3. The output slots that a new entry takes are marked; the others take the old entries
+       in order: slot r holds old entry ``r - (new entries at slots <= r)``.
+    """
+    capacity, count = f_old.shape[0], f_new.shape[0]
+    index = jnp.arange(count, dtype=jnp.int32)
+    f_sorted, e_sorted, perm = lax.sort((f_new, e_new, index), num_keys=3)
+    # binary search (as jnp.searchsorted's "scan", unrolled) with the composite key: the
+    # answer a (first j with new before old_j, or C) stays in (low, high], or is 0 = high
+    low = jnp.zeros((count,), jnp.int32)
+    high = jnp.full((count,), capacity, jnp.int32)
+    for _ in range(max(1, math.ceil(math.log2(capacity + 1)))):
+        mid = (low + high) // 2
+        go_left = _before(f_sorted, e_sorted, f_old[mid], e_old[mid])
+        low, high = jnp.where(go_left, low, mid), jnp.where(go_left, mid, high)
+    rank_new = high + index  # merged rank of the k-th new entry in sorted order
+    is_new = jnp.zeros((capacity,), jnp.bool_).at[rank_new].set(True, mode="drop",
+                                                                 unique_indices=True)
+    new_upto = jnp.cumsum(is_new, dtype=jnp.int32)  # new entries at slots <= r
+    slot = jnp.arange(capacity, dtype=jnp.int32)
+    return jnp.where(is_new, capacity + perm[jnp.maximum(new_upto - 1, 0)], slot - new_upto)
+
+
+def merge_open_list(open_list: OpenList, new: OpenList, dense: bool | None = None) -> OpenList:
+    """The best C entries of ``open_list`` (sorted, capacity C) and ``new`` (N entries).
+
+    Order: by the key (fitness, empty), so an empty slot comes after every filled node of
+    equal fitness (empty slots have fitness +inf); among equal keys the old entry first, then
+    the lower index (a stable sort). The order of the kept entries comes from dense
+    comparisons (:func:`_merge_order_dense`) while ``C N + N^2 <=
+    _DENSE_MERGE_MAX_ENTRIES``, else from a sort of the new entries and a binary search into
+    the old list (:func:`_merge_order_sorted`); both give the same indices (tested), then
+    one gather of every field. ``dense`` forces one path (None: by the size).
+    """
+    f_old, f_new = open_list.fitness, new.fitness
+    e_old, e_new = ~open_list.filled, ~new.filled
+    capacity, count = f_old.shape[0], f_new.shape[0]
+    if dense is None:
+        dense = capacity * count + count * count <= _DENSE_MERGE_MAX_ENTRIES
+    order = _merge_order_dense if dense else _merge_order_sorted
+    keep = order(f_old, e_old, f_new, e_new)
     both = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b], axis=0), open_list, new)
     return jax.tree_util.tree_map(lambda a: a[keep], both)
 
