@@ -92,6 +92,134 @@ def test_open_list_update_matches_transcription(seed, num_filled):
     assert got["filled"].sum() == min(4 * N, num_filled + N - 1)
 
 
+# The binary-search paths of expansion_slots and merge_open_list against their dense paths:
+# identical integers and identical merged lists, on inputs full of ties. Shapes from a small
+# fixed set (each compiles once); the last of each crosses the module's threshold, so the
+# default path there is the search.
+
+_SLOT_SHAPES = [(8, 32), (30, 120), (64, 256)]  # (slots, C): 256, 3,600, 16,384 entries
+_MERGE_SHAPES = [(8, 32), (30, 120), (96, 384)]  # (N, C): C N + N^2 = 320, 4,500, 46,080
+# the path forced by the last argument: True dense, False search, None by the size
+_slots_path = jax.jit(mod.expansion_slots, static_argnums=(1, 2))
+_merge_path = jax.jit(mod.merge_open_list, static_argnums=2)
+
+
+def test_thresholds_put_the_last_shapes_on_the_search_path():
+    assert _SLOT_SHAPES[1][0] * _SLOT_SHAPES[1][1] <= mod._DENSE_SLOTS_MAX_ENTRIES
+    assert _SLOT_SHAPES[-1][0] * _SLOT_SHAPES[-1][1] > mod._DENSE_SLOTS_MAX_ENTRIES
+    n, c = _MERGE_SHAPES[1]
+    assert c * n + n * n <= mod._DENSE_MERGE_MAX_ENTRIES
+    n, c = _MERGE_SHAPES[-1]
+    assert c * n + n * n > mod._DENSE_MERGE_MAX_ENTRIES
+
+
+@given(seed=st.integers(0, 2**31 - 1), shape=st.sampled_from(_SLOT_SHAPES),
+       density=st.sampled_from([0.05, 0.5, 1.0]))
+def test_expansion_slots_search_matches_dense(seed, shape, density):
+    num_slots, capacity = shape
+    rng = np.random.default_rng(seed)
+    # many zeros (closed nodes: equal cumulative ends, ties for the search) and small counts
+    remaining = rng.integers(0, 4, capacity) * (rng.uniform(size=capacity) < density)
+    remaining[rng.integers(capacity)] += num_slots  # at least the slots are due, anywhere
+    remaining = jnp.asarray(remaining, jnp.int32)
+    dense = _slots_path(remaining, num_slots, True)
+    for path in (False, None):
+        got = _slots_path(remaining, num_slots, path)
+        for name, a, b in zip(("node", "offset", "taken"), dense, got):
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(np.asarray(b), np.asarray(a), err_msg=name)
+
+
+def _tied_list(rng, capacity, num_filled, num_inf, sort):
+    """A list with small integer fitness (ties), -0.0 next to 0.0, filled nodes of fitness
+    +inf and empty slots (+inf); sorted by (fitness, empty) when ``sort`` (an old list)."""
+    f = rng.integers(-2, 3, capacity).astype(float)
+    f = np.where((f == 0) & (rng.uniform(size=capacity) < 0.5), -0.0, f)
+    filled = np.ones(capacity, bool)
+    if sort:
+        f = np.sort(f)
+        f[num_filled - num_inf:] = np.inf
+        filled[num_filled:] = False
+    else:
+        f[rng.uniform(size=capacity) < 0.2] = np.inf  # NaN points
+        filled = rng.uniform(size=capacity) < 0.8
+        f[~filled] = np.inf  # copies of their parents
+    return {
+        "positions": rng.normal(size=(capacity, D)), "fitness": f,
+        "axis": rng.integers(0, D, capacity).astype(np.int32),
+        "sign": rng.choice([-1, 1], capacity).astype(np.int32),
+        "cursor": rng.integers(0, 2 * D, capacity).astype(np.int32),
+        "remaining": rng.integers(0, 2 * D + 1, capacity).astype(np.int32),
+        "filled": filled,
+    }
+
+
+@given(seed=st.integers(0, 2**31 - 1), shape=st.sampled_from(_MERGE_SHAPES),
+       fill=st.sampled_from([0.0, 0.3, 1.0]), num_inf=st.sampled_from([0, 1, 3]),
+       x64=st.booleans())
+def test_merge_search_matches_dense_and_transcription(seed, shape, fill, num_inf, x64):
+    count, capacity = shape
+    rng = np.random.default_rng(seed)
+    num_filled = max(int(fill * capacity), num_inf)
+    old = _tied_list(rng, capacity, num_filled, num_inf, sort=True)
+    new = _tied_list(rng, count, count, 0, sort=False)
+    dtype = np.float64 if x64 else np.float32
+    for d in (old, new):
+        d["positions"], d["fitness"] = d["positions"].astype(dtype), d["fitness"].astype(dtype)
+    with jax.enable_x64(x64):
+        dense = _as_np(_merge_path(_as_open(old), _as_open(new), True))
+        for path in (False, None):
+            got = _as_np(_merge_path(_as_open(old), _as_open(new), path))
+            for name in dense:
+                assert got[name].dtype == dense[name].dtype
+                # bit for bit: -0.0 and 0.0 told apart
+                np.testing.assert_array_equal(got[name].view(np.uint8),
+                                              dense[name].view(np.uint8), err_msg=name)
+    want = astar_np.merge(old, new)
+    for name in want:
+        np.testing.assert_array_equal(dense[name], want[name], err_msg=name)
+
+
+def test_whole_run_search_path_matches_dense_path(monkeypatch):
+    """A run with N = 128 (the search paths) against the same run forced through the dense
+    paths, every leaf of the final state and of the stacked infos, on an integer-valued
+    function (ties everywhere) whose lattice also clips onto the box's faces."""
+    n, dims, steps = 128, 4, 40
+    assert n * 4 * n > mod._DENSE_SLOTS_MAX_ENTRIES and 5 * n * n > mod._DENSE_MERGE_MAX_ENTRIES
+    problem = jiwoa.Problem(lambda x: jnp.sum(jnp.floor(jnp.abs(x))), np.full(dims, -5.0),
+                            np.full(dims, 5.0), "floor-4d").with_dtype("float32")
+    opt = mod.make(n, steps)
+    params = mod.SPEC.params(lattice_fraction=0.3)
+    problem, params = jiwoa.core.prepare(opt, problem, params, "float32")
+
+    def run(searches):  # a fresh function each time: traced under the thresholds of the moment
+        def go(key):
+            state = opt.init(key, problem, params)
+            return jax.lax.scan(lambda s, k: opt.step(k, s, problem, params), state,
+                                jax.random.split(key, steps))
+        key = jax.random.key(5)
+        # the path really taken: only the merge's search sorts, only the slots' search has
+        # no [N, C] comparison
+        jaxpr = str(jax.make_jaxpr(go)(key))
+        assert (" sort[" in jaxpr) == searches
+        assert (f"bool[{n},{4 * n}]" in jaxpr) != searches
+        return jax.jit(go)(key)
+
+    searched = run(True)
+    monkeypatch.setattr(mod, "_DENSE_SLOTS_MAX_ENTRIES", 1 << 62)
+    monkeypatch.setattr(mod, "_DENSE_MERGE_MAX_ENTRIES", 1 << 62)
+    dense = run(False)
+    leaves_s, tree_s = jax.tree_util.tree_flatten(searched)
+    leaves_d, tree_d = jax.tree_util.tree_flatten(dense)
+    assert tree_s == tree_d
+    for a, b in zip(leaves_s, leaves_d):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the run had ties to resolve and refined its lattice
+    final = np.asarray(searched[0].open.fitness)
+    assert len(np.unique(final[np.isfinite(final)])) < np.isfinite(final).sum()
+    assert int(searched[0].level) > 0
+
+
 def _sphere_problem(dtype="float64"):
     return jiwoa.Problem(lambda x: jnp.sum(x * x), LOWER, UPPER, "sphere-3d").with_dtype(dtype)
 
