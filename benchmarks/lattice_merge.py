@@ -6,15 +6,18 @@
 ``expansion_slots`` and ``merge_open_list`` (``jiwoa.algorithms.lattice``) switch from dense
 ``[N, C]`` / ``[C, N] + [N, N]`` comparisons to binary searches above a number of entries
 (``_DENSE_SLOTS_MAX_ENTRIES``, ``_DENSE_MERGE_MAX_ENTRIES``). This script times the whole
-lattice step (float32, the algorithm from the ``jiwoa.algorithms`` registry) with both forced
-to the dense path ("old", the code before the switch) and with the thresholds as they are
-("new"), on (a) F1 30-D, population 30, 5,000 trials vmapped and (b) one trial of population
-4,096 x 100-D (F1's sphere on [-100, 100]^100), as ``benchmarks/step_profile.py`` builds them.
+lattice step (float32, the algorithm from the ``jiwoa.algorithms`` registry) three ways:
+both functions forced to the dense path ("old", the code before the switch), the thresholds
+as they are ("new"), and both forced to the binary search ("search": what the merge's
+threshold avoids at N = 30). Cases: (a) F1 30-D, population 30, 5,000 trials vmapped; (b)
+one trial of population 4,096 x 100-D (F1's sphere on [-100, 100]^100), both as
+``benchmarks/step_profile.py`` builds them. The paths' final states and infos are checked
+equal bit for bit before timing.
 
 How a time is taken: a ``jax.jit`` of a ``lax.scan`` of ``--steps`` vmapped steps from a
 state after one real step, compiled ahead of time (compile excluded; the paths are chosen
 while tracing, by patching the module's thresholds), run ``--rounds`` times with the paths
-interleaved in each round (so load drifts hit both alike), median wall time / steps.
+interleaved in each round (so load drifts hit all alike), median wall time / steps.
 
 ``--sweep``: one trial of populations 16 to 1,024 (30-D, capacity 4N) and 1,000 trials of
 populations 16 to 64, each path forced for each function alone, to choose the thresholds.
@@ -46,7 +49,7 @@ from jiwoa.problems import functions  # noqa: E402
 
 DENSE, SEARCH = 1 << 62, -1  # thresholds that force the dense path / the binary search
 # path -> (slots threshold, merge threshold); None keeps the module's value
-PATHS = {"old": (DENSE, DENSE), "new": (None, None)}
+PATHS = {"old": (DENSE, DENSE), "new": (None, None), "search": (SEARCH, SEARCH)}
 SWEEP_PATHS = {"dense": (DENSE, DENSE), "slots search": (SEARCH, DENSE),
                "merge search": (DENSE, SEARCH), "both search": (SEARCH, SEARCH)}
 
@@ -141,14 +144,15 @@ def main(argv=None):
             print(f"| {trials} x {pop} x {dims} | {5 * pop * pop:,} | "
                   + " | ".join(f"{med[n] * 1e6:,.0f}" for n in names) + " |", flush=True)
     else:
-        print("| case | old: dense (us / step) | new (us / step) | old / new |")
-        print("|---|---|---|---|")
+        print("| case | old: dense (us / step) | new (us / step) | old / new "
+              "| search forced (us / step) |")
+        print("|---|---|---|---|---|")
         for label, (trials, pop, dims) in (
                 (f"(a) {args.trials_a:,} trials x N = 30 x 30-D (F1)", (args.trials_a, 30, 30)),
                 ("(b) 1 trial x N = 4,096 x 100-D (sphere)", (1, 4096, 100))):
             med = time_paths(trials, pop, dims, PATHS, args.steps, args.rounds)
             print(f"| {label} | {med['old'] * 1e6:,.0f} | {med['new'] * 1e6:,.0f} | "
-                  f"{med['old'] / med['new']:.2f} |", flush=True)
+                  f"{med['old'] / med['new']:.2f} | {med['search'] * 1e6:,.0f} |", flush=True)
     print(f"\nuptime after: {uptime()}")
 
 

@@ -97,7 +97,7 @@ def test_open_list_update_matches_transcription(seed, num_filled):
 # fixed set (each compiles once); the last of each crosses the module's threshold, so the
 # default path there is the search.
 
-_SLOT_SHAPES = [(8, 32), (30, 120), (64, 256)]  # (slots, C): 256, 3,600, 16,384 entries
+_SLOT_SHAPES = [(8, 32), (16, 64), (30, 120)]  # (slots, C): 256, 1,024, 3,600 entries
 _MERGE_SHAPES = [(8, 32), (30, 120), (96, 384)]  # (N, C): C N + N^2 = 320, 4,500, 46,080
 # the path forced by the last argument: True dense, False search, None by the size
 _slots_path = jax.jit(mod.expansion_slots, static_argnums=(1, 2))

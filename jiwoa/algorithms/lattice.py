@@ -60,14 +60,16 @@ __all__ = ["Config", "Params", "OpenList", "State", "StepInfo", "init", "step",
 # expansion_slots and merge_open_list use dense comparisons up to these many entries and
 # binary searches above (both paths give identical results, tested). Chosen from the whole
 # step, float32, 30-D, capacity 4N, on a loaded 2-core CPU (benchmarks/lattice_merge.py
-# --sweep; timings noisy by +-20%): the slots' search ([N, C] = 4 N^2 entries) ties the dense
-# comparison at N = 30 (3,600 entries) and is faster from N = 64 (16,384: 1 trial 84-92 us
-# against 89-112, 1,000 trials 41-87 ms against 45-107); the merge's search (C N + N^2 =
-# 5 N^2 entries) is slower at N = 30 (4,500: 48 against 39 us, 1,000 trials 28 against
-# 21 ms), about even at N = 48-64, faster from N = 128 (81,920: 135 against 170 us; at
-# N = 1,024, 1.0 ms against 7.4 ms with both searches). So the usual populations of tens
-# keep the dense code, the big ones (4,096: 67M and 84M entries) search.
-_DENSE_SLOTS_MAX_ENTRIES = 1 << 13
+# --sweep and A/B runs of one path; timings noisy by +-20% between runs, so each figure is a
+# median of interleaved rounds). The slots' search ([N, C] = 4 N^2 entries) ties the dense
+# comparison at N = 16-24 (1,024-2,304 entries; dense / search 0.95-1.04) and is faster from
+# N = 30 (3,600: 1.03 for 1 trial, 1.08 for 1,000 trials, 1.21 for 5,000; N = 64, 16,384
+# entries: 1.06-1.23). The merge's search (C N + N^2 = 5 N^2 entries) is slower at N = 30
+# (4,500: 1 trial 48 against 39 us, 1,000 trials 27 against 20 ms), about even at N = 48-64
+# (11,520-20,480), faster from N = 128 (81,920: 135 against 170 us; at N = 1,024, 1.0 ms
+# against 7.4 ms with both searches). At N = 4,096 (67M and 84M entries) the step is ~30x
+# faster with both searches.
+_DENSE_SLOTS_MAX_ENTRIES = 1 << 11
 _DENSE_MERGE_MAX_ENTRIES = 1 << 15
 # unrolled binary search (jnp.searchsorted's "scan_unrolled", as jiwoa.ops.bees.roulette):
 # log2(C) levels of gathers and selects with no loop overhead
