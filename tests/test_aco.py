@@ -158,7 +158,7 @@ def test_sorted_deviation_sum_keeps_a_converged_spread_in_float32():
 @pytest.mark.parametrize("n", [13, 60, 100, 200])
 def test_stable_order_equals_the_dense_ranks(n):
     """Both sides of the switch give the same indices as ranking by one dense comparison, with
-    ties, infinities and both signed zeros (the sort's comparator orders -0.0 before 0.0)."""
+    ties, infinities and both signed zeros (equal for ``<`` and for the sort's comparator)."""
     rng = np.random.default_rng(n)
     order = jax.jit(mod.stable_order, static_argnums=1)
     dense = jax.jit(lambda f, c: mod._order(mod.stable_ranks(f), c), static_argnums=1)

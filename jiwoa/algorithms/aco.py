@@ -290,13 +290,12 @@ def stable_order(fitness: jax.Array, count: int) -> jax.Array:
     """Indices of the ``count`` smallest entries in stable ascending order (ties: lower index).
 
     Equal to ``_order(stable_ranks(fitness), count)``, integer for integer: above
-    ``_DENSE_RANK_MAX`` entries it is a stable ``argsort``. Its comparator orders -0.0 before
-    0.0 where ``<`` does not, so zeros are made +0.0 first; fitness holds no NaN (mapped to +inf).
+    ``_DENSE_RANK_MAX`` entries it is a stable ``argsort``, whose comparator treats -0.0 and
+    0.0 as equal, as ``<`` and ``==`` do (tested); fitness holds no NaN (mapped to +inf).
     """
     if fitness.shape[0] <= _DENSE_RANK_MAX:
         return _order(stable_ranks(fitness), count)
-    canonical = jnp.where(fitness == 0, jnp.zeros((), fitness.dtype), fitness)
-    return jnp.argsort(canonical, stable=True)[:count].astype(jnp.int32)
+    return jnp.argsort(fitness, stable=True)[:count].astype(jnp.int32)
 
 
 def update_archive(archive: jax.Array, fitness: jax.Array, new: jax.Array,
