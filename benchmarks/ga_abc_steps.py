@@ -1,0 +1,142 @@
+"""Old vs new GA / IGA / ABC / IABC step: microseconds per step of both, side by side.
+
+    python benchmarks/ga_abc_steps.py [--quick] [--algorithms ga,iga,abc,iabc]
+                                      [--regime a|b|both] [--rounds 5]
+
+What it measures. The "new" step is the algorithm's ``step`` as the library has it now; the
+"old" step is the same ``step`` traced while ``jiwoa.ops.genetic.elitism``,
+``jiwoa.ops.genetic.generation`` and ``jiwoa.ops.bees.bee_step`` are swapped for their
+formulations before the speed rewrite (``tests/reference/genetic_bees_before.py``, which the
+tests also use to check that both give the same bits). Both are compiled in this process as a
+``jax.jit`` of a ``lax.scan`` of K = 10 steps of the step vmapped over trials (compile time
+excluded), from the same state (init plus one real step), on F1's sphere in float32:
+
+* regime A: 5,000 trials x population 30 x 30-D (F1);
+* regime B: 1 trial x population 4,096 x 100-D (the sphere on [-100, 100]^100).
+
+``--quick``: A at 200 trials, B at 512 x 20-D. Rounds are interleaved (old, new, old, new,
+... so that a drift of the machine's load hits both alike); the table gives the median over
+the rounds of wall time / K, the ratio new / old (below 1: the new step is faster) and the
+``uptime`` load before and after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import jiwoa  # noqa: E402
+from jiwoa import core  # noqa: E402
+from jiwoa.ops import bees, genetic  # noqa: E402
+from jiwoa.problems import functions  # noqa: E402
+from tests.reference import genetic_bees_before as before  # noqa: E402
+
+# what the old step is traced with: (module, attribute, the old formulation)
+OLD = ((genetic, "elitism", before.elitism), (genetic, "generation", before.generation),
+       (bees, "bee_step", before.bee_step))
+
+
+@contextlib.contextmanager
+def patched(patches):
+    """Set the module attributes of ``patches`` while the block runs, restore them after."""
+    saved = [(m, a, getattr(m, a)) for m, a, _ in patches]
+    try:
+        for m, a, v in patches:
+            setattr(m, a, v)
+        yield
+    finally:
+        for m, a, v in saved:
+            setattr(m, a, v)
+
+
+def step_loop(opt, K):
+    """K vmapped steps in one ``lax.scan`` (each step's key folded from the trial's key)."""
+    def loop(keys, state, problem, params):
+        def body(s, i):
+            ks = jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
+            return jax.vmap(opt.step, in_axes=(0, 0, None, None))(ks, s, problem, params)
+
+        return lax.scan(body, state, jnp.arange(K, dtype=jnp.int32))
+
+    return jax.jit(loop)
+
+
+def sphere_box(dims):
+    return core.Problem(fitness=functions.sphere, lower=np.full(dims, -100.0),
+                        upper=np.full(dims, 100.0), name=f"sphere{dims}")
+
+
+def time_pair(name, trials, pop, dims, K, rounds):
+    """Median seconds per step of the old and the new step, and whether their results agree."""
+    opt = jiwoa.algorithms.get(name).make(pop, 500)
+    base = jiwoa.problems.get("F1") if dims == 30 else sphere_box(dims)
+    problem, params = core.prepare(opt, base, None, "float32")
+    keys = core.trial_keys(0, trials)
+    init_keys, step_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
+    state = jax.jit(jax.vmap(opt.init, in_axes=(0, None, None)))(init_keys, problem, params)
+    state, _ = jax.jit(jax.vmap(opt.step, in_axes=(0, 0, None, None)))(
+        step_keys, state, problem, params)
+    jax.block_until_ready(state)
+    with patched(OLD):
+        old = step_loop(opt, K).lower(step_keys, state, problem, params).compile()
+    new = step_loop(opt, K).lower(step_keys, state, problem, params).compile()
+    outs = [jax.block_until_ready(f(step_keys, state, problem, params)) for f in (old, new)]
+    same = all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+               for a, b in zip(jax.tree_util.tree_leaves(outs[0]),
+                               jax.tree_util.tree_leaves(outs[1])))
+    times = {"old": [], "new": []}
+    for _ in range(rounds):
+        for label, f in (("old", old), ("new", new)):
+            t = time.perf_counter()
+            jax.block_until_ready(f(step_keys, state, problem, params))
+            times[label].append((time.perf_counter() - t) / K)
+    return float(np.median(times["old"])), float(np.median(times["new"])), same
+
+
+def uptime():
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "?"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--algorithms", default="ga,iga,abc,iabc")
+    ap.add_argument("--regime", choices=("a", "b", "both"), default="both")
+    ap.add_argument("--rounds", type=int, default=5)
+    args = ap.parse_args(argv)
+    regimes = {"a": (200, 30, 30) if args.quick else (5000, 30, 30),
+               "b": (1, 512, 20) if args.quick else (1, 4096, 100)}
+    print(f"ga_abc_steps: jax {jax.__version__}, {platform.platform()}, "
+          f"{jax.devices()[0].platform}, float32; uptime: {uptime()}")
+    names = [n.strip() for n in args.algorithms.split(",") if n.strip()]
+    for reg in ("ab" if args.regime == "both" else args.regime):
+        trials, pop, dims = regimes[reg]
+        print(f"\n## Regime {reg.upper()}: {trials} trial(s) x population {pop} x {dims}-D, "
+              f"K = 10 steps per call, median of {args.rounds} interleaved rounds\n")
+        print("| algorithm | old us / step | new us / step | new / old | same result |")
+        print("|---|---|---|---|---|")
+        for name in names:
+            t_old, t_new, same = time_pair(name, trials, pop, dims, 10, args.rounds)
+            print(f"| {jiwoa.algorithms.label(name)} | {t_old * 1e6:,.0f} | {t_new * 1e6:,.0f} "
+                  f"| {t_new / t_old:.2f} | {'yes' if same else 'NO'} |", flush=True)
+    print(f"\nuptime at the end: {uptime()}")
+
+
+if __name__ == "__main__":
+    main()
