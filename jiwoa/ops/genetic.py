@@ -243,13 +243,19 @@ def elitism(parents: jax.Array, parent_fitness: jax.Array, children: jax.Array,
     best = _smallest(parent_fitness, num_elites)  # best parents, best first
     worst = _smallest(-child_fitness, num_elites)  # worst children, worst first
     better = parent_fitness[best] < child_fitness[worst]
-    # slot j of the new population takes elite e where worst[e] == j and elite e is better
-    # (a select over [N, D], no scatter)
-    hit = (jnp.arange(child_fitness.shape[0])[None, :] == worst[:, None]) & better[:, None]
-    replaced = jnp.any(hit, axis=0)
-    elite = best[jnp.argmax(hit, axis=0)]  # the parent each replaced slot takes
-    fitness = jnp.where(replaced, parent_fitness[elite], child_fitness)
-    positions = jnp.where(replaced[:, None], parents[elite], children)
+    # Only the <= num_elites slots worst[e] change: each is written on its own (a row update)
+    # instead of gathering a parent row for all N slots and selecting over [N, D]. Slots are
+    # written from the last elite to the first, each keeping the slot's current row where its
+    # elite is not better, so that a slot named twice takes the first elite that is better:
+    # the rule of the one-hot formulation this replaces (worst[e] can repeat only when every
+    # child's fitness is -inf).
+    positions, fitness = children, child_fitness
+    for e in reversed(range(num_elites)):  # over the elites (a static count)
+        slot = worst[e]
+        positions = positions.at[slot].set(
+            jnp.where(better[e], parents[best[e]], positions[slot]))
+        fitness = fitness.at[slot].set(
+            jnp.where(better[e], parent_fitness[best[e]], fitness[slot]))
     return positions, fitness
 
 
