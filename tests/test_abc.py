@@ -13,6 +13,7 @@ from jiwoa.algorithms import abc as abc_mod
 from jiwoa.algorithms import iabc as iabc_mod
 from jiwoa.ops import bees
 from tests.reference import abc_np
+from tests.reference import genetic_bees_before as before
 from tests.reference.functions_np import random_search_median
 
 for _mod in (abc_mod, iabc_mod):
@@ -274,3 +275,32 @@ def test_beats_random_search(name, function):
     state, _ = jiwoa.run_trials(algorithms.get(name).make(pop, steps), 2024, problem, num_trials=10)
     ours = float(np.median(np.asarray(state.best_fitness)))
     assert ours < random_search_median(function, pop * (steps + 1), 10)
+
+
+# Whole seeded runs against digests taken with the code before the GA / bee-colony speed work
+# (tests/reference/genetic_bees_before.py): limit_factor 0.004 (limit 1.8) makes scouts fire.
+_SCOUT = {"limit_factor": 0.004}
+_PINNED = {
+    ("abc", "F1", "float32", ""): "306904190892b70c",
+    ("abc", "F1", "float64", ""): "a2d528494b2eb0cd",
+    ("abc", "F4", "float32", ""): "fba63fa4c2ece351",
+    ("abc", "F4", "float64", ""): "d965dc49618e12d7",
+    ("iabc", "F1", "float32", ""): "2258de2e1ea2e667",
+    ("iabc", "F1", "float64", ""): "083902f270705540",
+    ("iabc", "F4", "float32", ""): "0b4de7585b70b9d5",
+    ("iabc", "F4", "float64", ""): "b0d65c42b46082f7",
+    ("abc", "F1", "float32", "scout"): "868ca658767b2bab",
+    ("abc", "F1", "float64", "scout"): "a485f270cb345a5a",
+    ("abc", "F4", "float32", "scout"): "54f87e80128d8f24",
+    ("abc", "F4", "float64", "scout"): "d7d8f7ac9186e298",
+    ("iabc", "F1", "float32", "scout"): "4c2903185f7dcbf3",
+    ("iabc", "F1", "float64", "scout"): "6271720d2aa44144",
+    ("iabc", "F4", "float32", "scout"): "999778f53a59f096",
+    ("iabc", "F4", "float64", "scout"): "14712d07934c5c8d",
+}
+
+
+@pytest.mark.parametrize("name,fn,dtype,variant", sorted(_PINNED))
+def test_pinned_runs_are_bit_identical_to_before(name, fn, dtype, variant):
+    params = _SCOUT if variant == "scout" else None
+    assert before.run_digest(name, fn, dtype, params) == _PINNED[name, fn, dtype, variant]

@@ -13,6 +13,7 @@ from jiwoa import algorithms
 from jiwoa.algorithms import ga, iga
 from jiwoa.ops import genetic
 from tests.reference import functions_np, ga_np
+from tests.reference import genetic_bees_before as before
 
 for _mod in (ga, iga):
     if _mod.SPEC.name not in algorithms.names():
@@ -251,3 +252,49 @@ def test_iga_mutates_about_half_a_gene_per_child():
     pm = np.asarray(trace.info.mutation_probability)
     assert pm.max() <= 0.5 / problem.num_dims + 1e-7
     assert pm.min() >= iga.Params().pm_min - 1e-7
+
+
+# ----------------------------------------------------------------------------------------------
+# The rewritten elitism against the formulation it replaced (tests/reference/
+# genetic_bees_before.py), bit for bit, and whole seeded runs against digests of the old code
+
+_elitism_before = jax.jit(before.elitism, static_argnums=4)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("num_elites", [0, 1, 2, 3])
+@given(seed=st.integers(0, 2**31 - 1))
+def test_elitism_is_bit_identical_to_before(dtype, num_elites, seed):
+    """Ties, +-inf and NaN fitness (also all children -inf, where the slots repeat)."""
+    rng = np.random.default_rng(seed)
+    n = 7
+    parents, children = rng.uniform(-1, 1, (2, n, D))
+    specials = np.array([np.inf, -np.inf, np.nan])
+    pf = rng.integers(0, 4, n).astype(np.float64)  # ties happen
+    cf = rng.integers(0, 4, n).astype(np.float64)
+    for f in (pf, cf):
+        hit = rng.uniform(size=n) < 0.3
+        f[hit] = rng.choice(specials, hit.sum())
+    if seed % 5 == 0:
+        cf[:] = -np.inf
+    args = [np.asarray(a, dtype) for a in (parents, pf, children, cf)]
+    with jax.enable_x64(dtype == "float64"):
+        got = _elitism(*map(jnp.asarray, args), num_elites)
+        want = _elitism_before(*map(jnp.asarray, args), num_elites)
+    for g, w in zip(got, want):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+
+
+# digests of GA and IGA runs with the code before elitism was rewritten (30-D F1 and F4)
+_PINNED = {
+    ("ga", "F1", "float32"): "024ef9fabef864ab", ("ga", "F1", "float64"): "1d8f1895e94525c2",
+    ("ga", "F4", "float32"): "ba3ac65ba8b0e5ed", ("ga", "F4", "float64"): "332e8a85abebcdb4",
+    ("iga", "F1", "float32"): "060c49333bbe102a", ("iga", "F1", "float64"): "8e1d4384ef6b5db1",
+    ("iga", "F4", "float32"): "0fcb4f29cc8e8c19", ("iga", "F4", "float64"): "719a1e32e142aa0b",
+}
+
+
+@pytest.mark.parametrize("name,fn,dtype", sorted(_PINNED))
+def test_pinned_runs_are_bit_identical_to_before(name, fn, dtype):
+    assert before.run_digest(name, fn, dtype) == _PINNED[name, fn, dtype]

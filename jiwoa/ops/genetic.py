@@ -243,12 +243,14 @@ def elitism(parents: jax.Array, parent_fitness: jax.Array, children: jax.Array,
     best = _smallest(parent_fitness, num_elites)  # best parents, best first
     worst = _smallest(-child_fitness, num_elites)  # worst children, worst first
     better = parent_fitness[best] < child_fitness[worst]
-    # Only the <= num_elites slots worst[e] change: each is written on its own (a row update)
-    # instead of gathering a parent row for all N slots and selecting over [N, D]. Slots are
-    # written from the last elite to the first, each keeping the slot's current row where its
-    # elite is not better, so that a slot named twice takes the first elite that is better:
-    # the rule of the one-hot formulation this replaces (worst[e] can repeat only when every
-    # child's fitness is -inf).
+    # Only the <= num_elites slots worst[e] change, so each is written on its own (a one-row
+    # update) instead of gathering a parent row for every one of the N slots and selecting over
+    # [N, D] (the batched row gather was the dear part: about 7% of a whole GA step at 5,000
+    # trials x 30 x 30-D, benchmarks/ga_abc_steps.py).
+    # A slot keeps its current row and value where its elite is not better. Slots are written
+    # from the last elite to the first, so a slot named twice would take the first better elite;
+    # worst[e] repeats only when every child not yet picked is -inf, and the repeated slot then
+    # holds -inf or NaN, which no parent beats.
     positions, fitness = children, child_fitness
     for e in reversed(range(num_elites)):  # over the elites (a static count)
         slot = worst[e]

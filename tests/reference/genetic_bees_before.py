@@ -4,11 +4,16 @@ JAX code, kept verbatim (only the module prefixes of the helpers they call are a
 that the tests can compare the rewritten functions of ``jiwoa.ops.genetic`` and
 ``jiwoa.ops.bees`` with these bit for bit, and ``benchmarks/ga_abc_steps.py`` can time the
 old and the new step in one process (it swaps these in while tracing the old step).
+:func:`run_digest` fingerprints a whole seeded run, for digests pinned in the tests.
 """
+
+import hashlib
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+import jiwoa
 from jiwoa.ops import bees
 from jiwoa.ops import genetic
 from jiwoa.ops import population as pop_ops
@@ -205,3 +210,18 @@ def bee_step(config, key, state: bees.BeeState, problem, limit_factor, c=None):
         iteration=state.iteration + 1,
     )
     return new_state, info
+
+
+def run_digest(name, fn, dtype, params=None):
+    """sha256 (first 16 hex digits) of every leaf of (state, trace) of a seeded run.
+
+    N = 30 on the 30-D functions, 12 steps, 3 trials, seed 11, x64 enabled (also for float32
+    runs, as when the digests were taken); ``params``: keyword arguments of the Params.
+    """
+    spec = jiwoa.algorithms.get(name)
+    with jax.enable_x64(True):
+        state, trace = jiwoa.run_trials(spec.make(30, 12), 11, jiwoa.problems.get(fn),
+                                        spec.params(**(params or {})), num_trials=3,
+                                        dtype=dtype)
+        leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves((state, trace))]
+    return hashlib.sha256(b"".join(x.tobytes() for x in leaves)).hexdigest()[:16]
