@@ -7,7 +7,10 @@ What it measures. The "new" step is the algorithm's ``step`` as the library has 
 "old" step is the same ``step`` traced while ``jiwoa.ops.genetic.elitism``,
 ``jiwoa.ops.genetic.generation`` and ``jiwoa.ops.bees.bee_step`` are swapped for their
 formulations before the speed rewrite (``tests/reference/genetic_bees_before.py``, which the
-tests also use to check that both give the same bits). Both are compiled in this process as a
+tests also use to check that both give the same bits). Of these only ``elitism`` differs
+now: the bee colony's rewrites did not survive the bit-for-bit rule, so the ABC and IABC rows
+time the same code twice and show how much two timings of one program differ on this
+machine. Both are compiled in this process as a
 ``jax.jit`` of a ``lax.scan`` of K = 10 steps of the step vmapped over trials (compile time
 excluded), from the same state (init plus one real step), on F1's sphere in float32:
 
@@ -16,8 +19,16 @@ excluded), from the same state (init plus one real step), on F1's sphere in floa
 
 ``--quick``: A at 200 trials, B at 512 x 20-D. Rounds are interleaved (old, new, old, new,
 ... so that a drift of the machine's load hits both alike); the table gives the median over
-the rounds of wall time / K, the ratio new / old (below 1: the new step is faster) and the
+the rounds of wall time / K, the ratio new / old (below 1: the new step is faster), whether
+the two programs' outputs (K steps' states and infos) are equal bit for bit, and the
 ``uptime`` load before and after.
+
+"Same result" here is one compiled program each; the tests also pin digests of whole seeded
+runs (``run_trials``: init and steps in one program, few trials, XLA's "fast" level), a
+stricter check: rewrites of the code that produces the evaluated points (the bee colony's
+one-coordinate move, SBX without the interleaving concatenate) kept the positions bit for bit
+but changed the last bit of fitness values there, because XLA fuses the objective's sum into
+that code and vectorises the fused reduction differently.
 """
 
 from __future__ import annotations

@@ -194,7 +194,12 @@ def neighbour_move(x, partner, gbest, dim, phi, psi, lower, upper):
       [B, D] candidates.
     """
     # computed on whole rows and selected by a one-hot mask (no gathers: a smaller program);
-    # the other coordinates of x are already inside the box, so clipping the row clips v_ij
+    # the other coordinates of x are already inside the box, so clipping the row clips v_ij.
+    # Gathering x_ij, x_kj, y_j and the bounds and computing and clipping v_ij alone was
+    # measured 0.6-0.8x the step time (benchmarks/ga_abc_steps.py), with the same candidates
+    # bit for bit, but XLA fuses the objective's reduction with this expression and then
+    # vectorises it differently: fitness values changed in the last bit in seeded runs (the
+    # pinned digests of tests/test_abc.py), so the row form stays.
     mask = jnp.arange(x.shape[1], dtype=dim.dtype)[None, :] == dim[:, None]
     v = x + phi[:, None] * (x - partner)
     if psi is not None:

@@ -245,8 +245,8 @@ def elitism(parents: jax.Array, parent_fitness: jax.Array, children: jax.Array,
     better = parent_fitness[best] < child_fitness[worst]
     # Only the <= num_elites slots worst[e] change, so each is written on its own (a one-row
     # update) instead of gathering a parent row for every one of the N slots and selecting over
-    # [N, D] (the batched row gather was the dear part: about 7% of a whole GA step at 5,000
-    # trials x 30 x 30-D, benchmarks/ga_abc_steps.py).
+    # [N, D]: a batched row gather is slow on XLA's CPU backend (the whole GA step measured
+    # 0.92-1.00x as long as with the gather, median 0.95x, benchmarks/ga_abc_steps.py).
     # A slot keeps its current row and value where its elite is not better. Slots are written
     # from the last elite to the first, so a slot named twice would take the first better elite;
     # worst[e] repeats only when every child not yet picked is -inf, and the repeated slot then
@@ -313,6 +313,11 @@ def generation(positions, fitness, draws: GenerationDraws, crossover_probability
     pairs = positions[parents].reshape(P, 2, -1)
     child1, child2 = sbx_crossover(pairs[:, 0], pairs[:, 1], draws.sbx, draws.crossover < pc,
                                    eta_c)
+    # The interleaving stack is kept although SBX written on the [P, 2, D] pairs directly
+    # (child 2 as mean + (-1) half_spread, the same bits) made the GA step about 0.85x as long
+    # (benchmarks/ga_abc_steps.py): XLA fuses the objective's reduction with the children's
+    # code, and fitness values then changed in the last bit in seeded runs (the pinned
+    # digests of tests/test_ga.py).
     children = jnp.stack([child1, child2], axis=1).reshape(2 * P, -1)
     mask, u = mutation_mask(draws.mutation, pm[:, None])
     children = polynomial_mutation(children, lower, upper, u, mask, eta_m)
