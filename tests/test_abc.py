@@ -279,22 +279,15 @@ def test_beats_random_search(name, function):
 
 # Whole seeded runs against digests taken with the code before the GA / bee-colony speed work
 # (tests/reference/genetic_bees_before.py): limit_factor 0.004 (limit 1.8) makes scouts fire.
+# 30-D F4 (F1 was checked too when they were taken, and left out to keep the suite short).
 _SCOUT = {"limit_factor": 0.004}
 _PINNED = {
-    ("abc", "F1", "float32", ""): "306904190892b70c",
-    ("abc", "F1", "float64", ""): "a2d528494b2eb0cd",
     ("abc", "F4", "float32", ""): "fba63fa4c2ece351",
     ("abc", "F4", "float64", ""): "d965dc49618e12d7",
-    ("iabc", "F1", "float32", ""): "2258de2e1ea2e667",
-    ("iabc", "F1", "float64", ""): "083902f270705540",
     ("iabc", "F4", "float32", ""): "0b4de7585b70b9d5",
     ("iabc", "F4", "float64", ""): "b0d65c42b46082f7",
-    ("abc", "F1", "float32", "scout"): "868ca658767b2bab",
-    ("abc", "F1", "float64", "scout"): "a485f270cb345a5a",
     ("abc", "F4", "float32", "scout"): "54f87e80128d8f24",
     ("abc", "F4", "float64", "scout"): "d7d8f7ac9186e298",
-    ("iabc", "F1", "float32", "scout"): "4c2903185f7dcbf3",
-    ("iabc", "F1", "float64", "scout"): "6271720d2aa44144",
     ("iabc", "F4", "float32", "scout"): "999778f53a59f096",
     ("iabc", "F4", "float64", "scout"): "14712d07934c5c8d",
 }

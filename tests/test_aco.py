@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 import jiwoa
 from jiwoa import algorithms
 from jiwoa.algorithms import aco as mod
+from jiwoa.ops import sorting
 from tests.reference import aco_np, functions_np
 
 if mod.SPEC.name not in algorithms.names():
@@ -120,7 +121,7 @@ def test_gaussian_sampling_large_archive_path():
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12)
 
 
-_sum_sorted = jax.jit(mod._sum_abs_deviation_sorted)
+_sum_sorted = jax.jit(sorting.sum_abs_deviation_sorted)
 
 
 def _direct_sum(archive, centres):  # float64 NumPy: sum_e |s_e - v| term by term
@@ -139,6 +140,19 @@ def test_sorted_deviation_sum_equals_the_direct_sum_with_ties(seed):
         got = np.asarray(_sum_sorted(jnp.asarray(archive), jnp.asarray(centres)))
     np.testing.assert_allclose(got, _direct_sum(archive, centres), rtol=1e-13, atol=1e-12)
     assert np.all(got >= 0)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_integer_keyed_row_sort_equals_jnp_sort(dtype):
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(4, 50)) * 10.0 ** rng.integers(-30, 30, (4, 50))
+    x[0, :6] = [0.0, -0.0, np.inf, -np.inf, -1e-300, 5e-324]  # signs, infinities, subnormals
+    with jax.enable_x64(dtype == "float64"):
+        x = jnp.asarray(x.astype(dtype))
+        got = np.asarray(jax.jit(sorting.sort_rows)(x))
+        want = np.asarray(jnp.sort(x, axis=1))
+    assert got.dtype == want.dtype
+    np.testing.assert_array_equal(got, want)
 
 
 def test_sorted_deviation_sum_keeps_a_converged_spread_in_float32():

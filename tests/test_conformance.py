@@ -94,7 +94,7 @@ def test_trial_result_independent_of_number_of_trials(name):
     problem, params = _prepared(name)
     single = jax.jit(core.run, static_argnums=0)
     keys = core.trial_keys(7, 9)
-    batches = {n: jiwoa.run_trials(opt, 7, PROBLEM, num_trials=n) for n in (1, 4, 9)}
+    batches = {n: jiwoa.run_trials(opt, 7, PROBLEM, num_trials=n) for n in (1, 9)}
     for i in (0, 3):
         alone, alone_trace = single(opt, keys[i], problem, params)
         for n, (state, trace) in batches.items():

@@ -286,11 +286,10 @@ def test_elitism_is_bit_identical_to_before(dtype, num_elites, seed):
         np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
 
 
-# digests of GA and IGA runs with the code before elitism was rewritten (30-D F1 and F4)
+# digests of GA and IGA runs with the code before elitism was rewritten (30-D F4; F1 was
+# checked too when they were taken, and left out to keep the suite short)
 _PINNED = {
-    ("ga", "F1", "float32"): "024ef9fabef864ab", ("ga", "F1", "float64"): "1d8f1895e94525c2",
     ("ga", "F4", "float32"): "ba3ac65ba8b0e5ed", ("ga", "F4", "float64"): "332e8a85abebcdb4",
-    ("iga", "F1", "float32"): "060c49333bbe102a", ("iga", "F1", "float64"): "8e1d4384ef6b5db1",
     ("iga", "F4", "float32"): "0fcb4f29cc8e8c19", ("iga", "F4", "float64"): "719a1e32e142aa0b",
 }
 

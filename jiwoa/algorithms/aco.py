@@ -64,6 +64,7 @@ import jax.numpy as jnp
 from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops import population as pop_ops
 from jiwoa.ops.random import materialize, threefry_words, uniform_from_bits
+from jiwoa.ops.sorting import sum_abs_deviation_sorted
 
 __all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC",
            "make", "rank_weights", "guide_probabilities", "select_guides", "sample_solutions",
@@ -191,7 +192,7 @@ def sample_solutions(archive: jax.Array, guides: jax.Array, z: jax.Array, xi, lo
 
 
 # Archives up to this size sum |s_e - s_l| over e as one unrolled elementwise expression; larger
-# ones use the archive sorted per coordinate (``_sum_abs_deviation_sorted``). On this 2-core CPU
+# ones use the archive sorted per coordinate (``jiwoa.ops.sorting.sum_abs_deviation_sorted``). On this 2-core CPU
 # (50 trials x 500 steps, k = m = D = 30, float64) the sum alone takes 0.08 s unrolled, 0.25 s by
 # pairwise halving of a [m, k, D] block and a plain jnp.sum(..., axis=1) over that block 0.5 s:
 # XLA's CPU reduction over a short middle axis is slow, an elementwise fusion with k inputs is
@@ -205,57 +206,11 @@ def _sum_abs_deviation(archive: jax.Array, centres: jax.Array) -> jax.Array:
     """``sum_e |archive[e] - centres[j]|`` per coordinate: ``[k, D], [m, D] -> [m, D]``."""
     k = archive.shape[0]
     if k > _UNROLL_MAX_ARCHIVE:
-        return _sum_abs_deviation_sorted(archive, centres)
+        return sum_abs_deviation_sorted(archive, centres)
     total = jnp.abs(archive[0][None, :] - centres)
     for e in range(1, k):  # static unroll over the archive rows (k <= 64)
         total = total + jnp.abs(archive[e][None, :] - centres)
     return total
-
-
-def _sum_abs_deviation_sorted(archive: jax.Array, centres: jax.Array) -> jax.Array:
-    """``_sum_abs_deviation`` from the archive sorted per coordinate and its prefix sums.
-
-    Per coordinate, with the archive column sorted, ``c`` the number of entries below the
-    centre ``v``, ``P`` their sum and ``T`` the column's total::
-
-        sum_e |s_e - v| = (c v - P) + ((T - P) - (k - c) v) = v (2c - k) + T - 2P
-
-    (entries equal to ``v`` add 0 on either side, so any split among ties gives the same sum).
-    The column is shifted by its middle sorted entry first, so the prefix sums carry the
-    archive's spread, not its offset from the origin (a converged archive far from 0 would
-    otherwise lose its spread to cancellation); the median also minimises the sum of absolute
-    deviations, so the shifted total bounds the rounding relative to the result. The sum is the
-    same as the direct one to rounding, not bit for bit (prefix sums associate differently); a
-    rounding below zero, possible only where every term is about 0, is clamped to 0.
-    """
-    k = archive.shape[0]
-    ordered = _sort_rows(archive.T)  # [D, k]: each coordinate's archive column, ascending
-    middle = ordered[:, k // 2]  # [D]
-    prefix = jnp.cumsum(ordered - middle[:, None], axis=1)
-    prefix = jnp.concatenate([jnp.zeros_like(prefix[:, :1]), prefix], axis=1)  # [D, k + 1]
-    below = jax.vmap(lambda row, v: jnp.searchsorted(row, v, side="left"))(
-        ordered, centres.T)  # [D, m]: the counts c
-    partial = jnp.take_along_axis(prefix, below, axis=1)  # [D, m]: the sums P
-    v = centres.T - middle[:, None]
-    total = v * (2 * below - k).astype(v.dtype) + prefix[:, k:] - 2.0 * partial
-    return jnp.maximum(total, 0.0).T
-
-
-def _sort_rows(x: jax.Array) -> jax.Array:
-    """``jnp.sort(x, axis=1)`` for finite floats, by sorting their bit patterns as integers.
-
-    A float's bits, with the magnitude bits flipped where the sign bit is set, are a signed
-    integer in the same order as the float (-0.0 just before 0.0). XLA's CPU sort compares
-    integers much faster than floats (whose comparator first maps them to that order itself):
-    a [100, 4,096] float32 sort took 16 ms this way against 66 ms by ``jnp.sort`` on this
-    2-core CPU, and sorting along the minor axis (rows) is twice as fast as along columns.
-    """
-    itype = jnp.int64 if x.dtype == jnp.float64 else jnp.int32
-    flip = jnp.asarray(jnp.iinfo(itype).max, itype)
-    bits = jax.lax.bitcast_convert_type(x, itype)
-    keys = jnp.sort(bits ^ ((bits >> (8 * x.dtype.itemsize - 1)) & flip), axis=1)
-    return jax.lax.bitcast_convert_type(keys ^ ((keys >> (8 * x.dtype.itemsize - 1)) & flip),
-                                        x.dtype)
 
 
 def stable_ranks(fitness: jax.Array) -> jax.Array:
