@@ -1,15 +1,16 @@
 """Every algorithm's step before and after a change: this checkout against a git revision.
 
-    python benchmarks/compare_revisions.py --base REV [--regime a|b|both] [--rounds 3]
-        [--trials 1000] [--algorithms iwoa,pso,...]
+    python benchmarks/compare_revisions.py --base REV [--regime a|b|both] [--rounds 4]
+        [--repeats 3] [--trials 1000] [--algorithms iwoa,pso,...]
 
 The base revision is checked out into a temporary ``git worktree`` (removed at the end). Each
 round runs one child process per tree (this checkout, then the base; the order alternates
 between rounds, so a change of the machine's load falls on both alike); a child compiles every
 algorithm's batched program (``core.run_batch_program`` at the XLA level jiwoa's
 ``compile="auto"`` picks, ``diagnostics=False`` where the algorithm has it), runs it once to
-warm up and times one run. Reported per algorithm: the median over rounds of each tree's run
-seconds, ms per trial (regime A), new / base speed-up, and whether the final states agree bit
+warm up, then times ``--repeats`` runs of every program round robin and keeps each program's
+minimum (a single run of a program under a second moved by +-20% between processes). Reported
+per algorithm: the median over rounds of each tree's minimum run seconds, ms per trial (regime A), new / base speed-up, and whether the final states agree bit
 for bit (a sha256 of every trial's final positions, fitness and best, computed by each child).
 
 * Regime A: F1 (sphere) 30-D on [-100, 100]^30, population 30, 500 steps, ``--trials`` trials
@@ -39,7 +40,8 @@ REGIMES = {"a": {"pop": 30, "dims": 30, "steps": 500},
            "b": {"pop": 4096, "dims": 100, "trials": 1}}
 
 
-def child(root: str, regime: str, algorithms: list[str], trials: int, steps: int) -> None:
+def child(root: str, regime: str, algorithms: list[str], trials: int, steps: int,
+          repeats: int) -> None:
     sys.path.insert(0, root)
     import jax
     import numpy as np
@@ -53,6 +55,7 @@ def child(root: str, regime: str, algorithms: list[str], trials: int, steps: int
     shape.setdefault("steps", steps)
     pop, dims, steps, trials = (shape[k] for k in ("pop", "dims", "steps", "trials"))
     out = {"jiwoa": jiwoa.__file__, "rows": {}}
+    programs = {}
     for name in algorithms:
         spec = jiwoa.algorithms.get(name)
         options = {"diagnostics": False} if "diagnostics" in spec.config_fields else {}
@@ -65,21 +68,27 @@ def child(root: str, regime: str, algorithms: list[str], trials: int, steps: int
                                          core.batch_work(opt, problem, trials))
         compiled, _ = core.run_batch_program.compile(level, opt, keys, problem, params)
         state, _ = jax.block_until_ready(compiled(keys, problem, params))  # warm-up
-        start = time.perf_counter()
-        state, _ = jax.block_until_ready(compiled(keys, problem, params))
-        seconds = time.perf_counter() - start
         digest = hashlib.sha256()
         for leaf in (state.positions, state.fitness, state.best_position, state.best_fitness):
             digest.update(np.asarray(leaf).tobytes())
-        out["rows"][name] = {"s": seconds, "sha": digest.hexdigest()[:16],
+        programs[name] = (compiled, keys, problem, params)
+        out["rows"][name] = {"times": [], "sha": digest.hexdigest()[:16],
                              "median_best": float(np.median(np.asarray(state.best_fitness)))}
+    for _ in range(repeats):  # round robin over the algorithms
+        for name, (compiled, keys, problem, params) in programs.items():
+            start = time.perf_counter()
+            jax.block_until_ready(compiled(keys, problem, params))
+            out["rows"][name]["times"].append(time.perf_counter() - start)
+    for row in out["rows"].values():
+        row["s"] = min(row["times"])
     print("RESULT " + json.dumps(out))
 
 
-def run_child(root: Path, regime: str, algorithms, trials: int, steps: int) -> dict:
+def run_child(root: Path, regime: str, algorithms, trials: int, steps: int,
+              repeats: int) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--root", str(root),
            "--regime", regime, "--algorithms", ",".join(algorithms), "--trials", str(trials),
-           "--steps-b", str(steps)]
+           "--steps-b", str(steps), "--repeats", str(repeats)]
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
     if done.returncode:
         sys.exit(f"child failed in {root}:\n{done.stderr[-3000:]}")
@@ -91,7 +100,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", help="git revision to compare against (required)")
     ap.add_argument("--regime", choices=("a", "b", "both"), default="both")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=4,
+                    help="child processes per tree (even: each tree goes first equally often)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="timed runs of every program within a child (its minimum is kept)")
     ap.add_argument("--trials", type=int, default=1000, help="trials of regime A")
     ap.add_argument("--steps-b", type=int, default=20, help="steps of regime B")
     ap.add_argument("--algorithms", default=",".join(ALGORITHMS))
@@ -100,7 +112,7 @@ def main() -> None:
     args = ap.parse_args()
     algorithms = args.algorithms.split(",")
     if args.child:
-        child(args.root, args.regime, algorithms, args.trials, args.steps_b)
+        child(args.root, args.regime, algorithms, args.trials, args.steps_b, args.repeats)
         return
     if not args.base:
         ap.error("--base REV is required")
@@ -124,7 +136,8 @@ def main() -> None:
                 for r in range(args.rounds):
                     order = (("new", repo), ("base", base_root))
                     for tree, root in order if r % 2 == 0 else order[::-1]:
-                        res = run_child(root, regime, algorithms, args.trials, args.steps_b)
+                        res = run_child(root, regime, algorithms, args.trials, args.steps_b,
+                                        args.repeats)
                         times[tree].append(res["rows"])
                         results[tree] = res["rows"]
                     print(f"  regime {regime.upper()} round {r + 1}/{args.rounds} done; load "
@@ -140,7 +153,8 @@ def report(regime, algorithms, times, results, args, rev) -> None:
     steps = REGIMES["a"]["steps"] if regime == "a" else args.steps_b
     shape = REGIMES[regime]
     print(f"\n### Regime {regime.upper()}: population {shape['pop']}, {shape['dims']}-D, "
-          f"{steps} steps, {trials} trial(s), float32; median of {args.rounds} rounds\n")
+          f"{steps} steps, {trials} trial(s), float32; median over {args.rounds} rounds of the "
+          f"minimum of {args.repeats} runs\n")
     unit = "ms / trial" if trials > 1 else "ms / step"  # B: the run (init included) / steps
     print(f"| algorithm | base s | new s | base {unit} | new {unit} | speed-up | "
           f"final states bit for bit | median final best, base / new |")

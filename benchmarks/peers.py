@@ -1,6 +1,7 @@
-"""jiwoa against its JAX peer evosax on F1 (sphere), float32, in one process.
+"""jiwoa against its JAX peer evosax (and mealpy, NumPy) on F1 (sphere), float32, in one process.
 
     python benchmarks/peers.py [--regime a|b|both] [--trials 5000] [--repeats 3] [--quick]
+                               [--mealpy-steps-b 5] [--skip-mealpy]
 
 Two regimes, both on the sphere sum_i x_i^2 over the box [-100, 100]^D (F1's box in
 ``jiwoa.problems``, used by both libraries for the initial population):
@@ -60,6 +61,14 @@ What differs in the work (read from evosax 0.3.2's source,
   mean fitness and a schedule value such as PSO's inertia; ``diagnostics=False`` where the
   algorithm has that option: IWOA, WOA).
 
+mealpy (the NumPy library, ``pip install -e '.[bench]'``) runs its ``OriginalPSO`` and ``BaseGA``
+beside them with their default coefficients, one trial per round on the point function
+``sum(x * x)`` (mealpy evaluates one point per call); its rows are seconds per ONE trial. In
+regime B it runs ``--mealpy-steps-b`` steps (5) of the 200, and its time per trial is
+extrapolated to 200 steps from the measured rate (initialisation included in the rate, so the
+extrapolation leans slow by the cost of one population's set-up); the row says so. Its final
+values are those of the shorter run.
+
 evosax's default hyperparameters are used throughout (they are sensible for the sphere; its
 SimpleGA's mutation std 1.0 is small against a box of width 200, which the median final value
 shows). evosax is optional (``pip install -e '.[peers]'``); without it the script prints jiwoa's
@@ -104,6 +113,8 @@ ROWS = [("jiwoa pso", "jiwoa", "pso", {}, "evosax PSO"),
         ("jiwoa ga", "jiwoa", "ga", {}, "evosax SimpleGA"),
         ("evosax SimpleGA", "evosax", "SimpleGA", {}, None),
         ("evosax DE (no jiwoa DE)", "evosax", "DifferentialEvolution", {}, None),
+        ("mealpy OriginalPSO", "mealpy", "PSO", {}, None),
+        ("mealpy BaseGA", "mealpy", "GA", {}, None),
         ("jiwoa iwoa (reference)", "jiwoa", "iwoa", {}, None),
         ("jiwoa woa (reference)", "jiwoa", "woa", {}, None)]
 
@@ -169,33 +180,81 @@ def build_evosax(name: str, pop: int, dims: int, steps: int, trials: int):
     return (lambda: compiled(keys)), compile_s, "jax default"
 
 
-def measure(regime: dict, repeats: int, have_evosax: bool) -> list[dict]:
+def build_mealpy(name: str, pop: int, dims: int, steps: int):
+    """One mealpy trial per call (``OriginalPSO`` or ``BaseGA``, default coefficients) on the
+    point function ``sum(x * x)``: ``(run, 0.0, "NumPy")``; ``run()`` returns ``[best]``."""
+    from mealpy import FloatVar
+    from mealpy.evolutionary_based.GA import BaseGA
+    from mealpy.swarm_based.PSO import OriginalPSO
+    model_type = {"PSO": OriginalPSO, "GA": BaseGA}[name]
+    problem = {"obj_func": lambda x: float(np.sum(x * x)),
+               "bounds": FloatVar(lb=[LOWER] * dims, ub=[UPPER] * dims), "minmax": "min",
+               "log_to": None}
+    seeds = iter(range(1_000_000))
+
+    def run():
+        best = model_type(epoch=steps, pop_size=pop).solve(problem, seed=next(seeds))
+        return np.asarray([best.target.fitness])
+
+    return run, 0.0, "NumPy"
+
+
+def mealpy_version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("mealpy")
+    except Exception:
+        return "not installed"
+
+
+def have_mealpy() -> bool:
+    try:
+        import mealpy  # noqa: F401
+        return True
+    except Exception:
+        return False
+
+
+def measure(regime: dict, repeats: int, have_evosax: bool, mealpy_steps: int | None) -> list[dict]:
     pop, dims, steps, trials = (regime[k] for k in ("pop", "dims", "steps", "trials"))
     rows = []
     for label, lib, name, options, versus in ROWS:
-        if lib == "evosax" and not have_evosax:
+        if (lib == "evosax" and not have_evosax) or (lib == "mealpy" and mealpy_steps is None):
             continue
+        run_steps, run_trials = steps, trials
         if lib == "jiwoa":
             run, compile_s, level = build_jiwoa(name, pop, dims, steps, trials, **options)
-        else:
+        elif lib == "evosax":
             run, compile_s, level = build_evosax(name, pop, dims, steps, trials)
-        best = np.asarray(jax.block_until_ready(run()))   # warm-up
+        else:
+            run_steps, run_trials = min(steps, mealpy_steps), 1
+            run, compile_s, level = build_mealpy(name, pop, dims, run_steps)
+            label += " (1 trial per run" + (
+                f"; {run_steps} of {steps} steps, per-trial time extrapolated)"
+                if run_steps < steps else ")")
+        # warm-up (compiled programs); mealpy has nothing to warm, its finals come from the rounds
+        best = np.asarray(jax.block_until_ready(run())) if lib != "mealpy" else None
         rows.append({"label": label, "lib": lib, "versus": versus, "run": run, "level": level,
+                     "steps": run_steps, "trials": run_trials, "finals": [],
                      "compile_s": compile_s, "times": [],
-                     "median_final": float(np.median(best))})
+                     "median_final": None if best is None else float(np.median(best))})
         print(f"  compiled {label}: {compile_s:.2f} s", flush=True)
     for r in range(repeats):   # interleaved rounds: every row once per round
         for row in rows:
             start = time.perf_counter()
-            jax.block_until_ready(row["run"]())
+            out = jax.block_until_ready(row["run"]())
             row["times"].append(time.perf_counter() - start)
+            if row["lib"] == "mealpy":
+                row["finals"].extend(np.asarray(out).tolist())
         print(f"  round {r + 1}/{repeats}: " + ", ".join(
             f"{row['label'].split(' (')[0]} {row['times'][-1]:.3f} s" for row in rows), flush=True)
     for row in rows:
+        if row["median_final"] is None:
+            row["median_final"] = float(np.median(row["finals"]))
         row["run_s"] = float(np.median(row["times"]))
         row["min_s"] = float(np.min(row["times"]))
-        row["evals_per_s"] = trials * pop * steps / row["run_s"]
-        row["ms_per_trial"] = 1e3 * row["run_s"] / trials
+        row["evals_per_s"] = row["trials"] * pop * row["steps"] / row["run_s"]
+        row["ms_per_trial"] = 1e3 * row["run_s"] / row["trials"] * steps / row["steps"]
         del row["run"]
     return rows
 
@@ -205,13 +264,13 @@ def print_regime(key: str, regime: dict, rows: list[dict], repeats: int) -> None
     print(f"\n### Regime {regime['title']}: population {pop}, {dims}-D, {steps} steps, "
           f"{trials} trial(s), float32, median of {repeats} interleaved rounds\n")
     header = ["row", "XLA level", "compile s", "run s (median)", "run s (min)", "evals / s"]
-    header += ["ms / trial"] if trials > 1 else []
+    header += ["ms / trial (full run)"]
     header += ["median final best" if trials > 1 else "final best"]
     table = []
     for row in rows:
         cells = [row["label"], row["level"], f"{row['compile_s']:.2f}", f"{row['run_s']:.3f}",
                  f"{row['min_s']:.3f}", f"{row['evals_per_s']:.3g}"]
-        cells += [f"{row['ms_per_trial']:.3f}"] if trials > 1 else []
+        cells += [f"{row['ms_per_trial']:.3f}"]
         cells += [report.fmt(row["median_final"])]
         table.append(cells)
     print(report.markdown_table(header, table))
@@ -233,6 +292,9 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=None,
                     help="trials of regime A (default 5000; 200 with --quick)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--mealpy-steps-b", type=int, default=5,
+                    help="steps of mealpy's runs in regime B (extrapolated to the regime's)")
+    ap.add_argument("--skip-mealpy", action="store_true")
     ap.add_argument("--quick", action="store_true",
                     help="A: 200 trials x 100 steps; B: population 1024, 50-D, 100 steps")
     args = ap.parse_args()
@@ -241,17 +303,19 @@ def main() -> None:
         regimes["a"]["trials"] = args.trials
     env = report.environment()
     version = evosax_version()
-    print("jiwoa against evosax: F1 (sphere) on [-100, 100]^D, float32"
+    print("jiwoa against evosax and mealpy: F1 (sphere) on [-100, 100]^D, float32"
           + (" (quick mode: smaller sizes)" if args.quick else ""))
     print(f"jiwoa {env['jiwoa']}, jax {env['jax']}, jaxlib {env['jaxlib']}, numpy "
-          f"{env['numpy']}, evosax {version or 'not installed'}; {env['device']} x "
+          f"{env['numpy']}, evosax {version or 'not installed'}, mealpy {mealpy_version()}; {env['device']} x "
           f"{env['num_devices']}; {os.cpu_count()} CPU cores; {env['platform']}")
     if version is None:
         print("evosax is not installed (pip install -e '.[peers]'): jiwoa's rows only, "
               "no comparison")
     for key in ("a", "b") if args.regime == "both" else (args.regime,):
         print(f"\nregime {key.upper()} ...", flush=True)
-        rows = measure(regimes[key], args.repeats, version is not None)
+        mealpy_steps = None if args.skip_mealpy or not have_mealpy() else (
+            regimes[key]["steps"] if key == "a" else args.mealpy_steps_b)
+        rows = measure(regimes[key], args.repeats, version is not None, mealpy_steps)
         print_regime(key, regimes[key], rows, args.repeats)
 
 
