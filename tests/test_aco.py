@@ -219,18 +219,9 @@ def test_archive_update_keeps_the_best_k_sorted(seed):
     fit[0], new_fit[1] = np.inf, np.inf
     with jax.enable_x64(True):
         got, got_f = _update(*map(jnp.asarray, (archive, fit, new, new_fit)))
-        ranks = mod.stable_ranks(jnp.asarray(fit))
-        merged, merged_f = _update(*map(jnp.asarray, (archive, fit, new, new_fit)), ranks)
-        few, few_f = _update(*map(jnp.asarray, (archive, fit, new[:3], new_fit[:3])), ranks)
     want, want_f = aco_np.update_archive(archive, fit, new, new_fit)
     np.testing.assert_array_equal(np.asarray(got_f), want_f)
     np.testing.assert_array_equal(np.asarray(got), want)
-    # ranking by merging with the archive's own ranks: the same archive, bit for bit
-    np.testing.assert_array_equal(np.asarray(merged_f), want_f)
-    np.testing.assert_array_equal(np.asarray(merged), want)
-    want, want_f = aco_np.update_archive(archive, fit, new[:3], new_fit[:3])  # m = 3 ants
-    np.testing.assert_array_equal(np.asarray(few_f), want_f)
-    np.testing.assert_array_equal(np.asarray(few), want)
 
 
 @given(seed=st.integers(0, 2**31 - 1))

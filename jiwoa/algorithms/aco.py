@@ -254,28 +254,17 @@ def stable_order(fitness: jax.Array, count: int) -> jax.Array:
 
 
 def update_archive(archive: jax.Array, fitness: jax.Array, new: jax.Array,
-                   new_fitness: jax.Array, archive_ranks: jax.Array | None = None
-                   ) -> tuple[jax.Array, jax.Array]:
+                   new_fitness: jax.Array) -> tuple[jax.Array, jax.Array]:
     """The best ``k`` of archive + new, sorted by fitness (Socha & Dorigo 2008).
 
     A stable sort of the k + m values: among equal fitness the archive member (listed first)
-    survives, then the lower index. ``archive_ranks``, the archive's own ``stable_ranks``
-    (the step has them already), lets the dense path rank archive + new by merging instead of
-    comparing all (k + m)^2 pairs: an archive member's rank is its own rank plus the new values
-    strictly below it, a new value's its rank among the new plus the archive values at or below
-    it (``stable_ranks`` of the concatenation, integer for integer; about half the comparisons).
+    survives, then the lower index. (Ranking archive + new by merging with the archive's own
+    ranks, about half the comparisons, was measured no faster at k = m = 30: 0.96x.)
     """
     k = archive.shape[0]
     both = jnp.concatenate([archive, new], axis=0)
     both_fitness = jnp.concatenate([fitness, new_fitness])
-    if archive_ranks is None or both_fitness.shape[0] > _DENSE_RANK_MAX:
-        keep = stable_order(both_fitness, k)
-    else:
-        below = new_fitness[None, :] < fitness[:, None]  # [k, m]: new j strictly below member i
-        ranks = jnp.concatenate([
-            archive_ranks + jnp.sum(below, axis=1, dtype=jnp.int32),
-            stable_ranks(new_fitness) + jnp.sum(~below, axis=0, dtype=jnp.int32)])
-        keep = _order(ranks, k)
+    keep = stable_order(both_fitness, k)
     return both[keep], both_fitness[keep]
 
 
@@ -348,17 +337,13 @@ def _iteration(archive, fitness, best_position, best_fitness, u, z, problem, par
     dtype = archive.dtype
     lower, upper = problem.lower, problem.upper
     # rank the archive (it is sorted already after the first step; init keeps the drawn order)
-    if 2 * k <= _DENSE_RANK_MAX:  # the archive's ranks serve the guides and the update
-        archive_ranks = stable_ranks(fitness)
-        order = _order(archive_ranks, k)
-    else:
-        archive_ranks, order = None, stable_order(fitness, k)
+    order = stable_order(fitness, k)
     ranks = select_guides(guide_probabilities(k, params.q, dtype), u)
     new, sigma = sample_solutions(archive, order[ranks], z, params.xi, lower, upper)
     new_fitness = problem.evaluate(new)
     best_position, best_fitness = pop_ops.update_best(new, new_fitness, best_position,
                                                       best_fitness)
-    archive, fitness = update_archive(archive, fitness, new, new_fitness, archive_ranks)
+    archive, fitness = update_archive(archive, fitness, new, new_fitness)
     return archive, fitness, best_position, best_fitness, new_fitness, sigma
 
 
