@@ -10,8 +10,9 @@ algorithm's batched program (``core.run_batch_program`` at the XLA level jiwoa's
 ``compile="auto"`` picks, ``diagnostics=False`` where the algorithm has it), runs it once to
 warm up, then times ``--repeats`` runs of every program round robin and keeps each program's
 minimum (a single run of a program under a second moved by +-20% between processes). Reported
-per algorithm: the median over rounds of each tree's minimum run seconds, ms per trial (regime A), new / base speed-up, and whether the final states agree bit
-for bit (a sha256 of every trial's final positions, fitness and best, computed by each child).
+per algorithm: the median over rounds of each tree's minimum run seconds, ms per trial (regime
+A), new / base speed-up, and whether the final states agree bit for bit (a sha256 of every
+trial's final positions, fitness and best, computed by each child).
 
 * Regime A: F1 (sphere) 30-D on [-100, 100]^30, population 30, 500 steps, ``--trials`` trials
   (1,000 by default; the issue's figures are at 5,000, which multiplies the run time by 5).

@@ -306,8 +306,9 @@ def main() -> None:
     print("jiwoa against evosax and mealpy: F1 (sphere) on [-100, 100]^D, float32"
           + (" (quick mode: smaller sizes)" if args.quick else ""))
     print(f"jiwoa {env['jiwoa']}, jax {env['jax']}, jaxlib {env['jaxlib']}, numpy "
-          f"{env['numpy']}, evosax {version or 'not installed'}, mealpy {mealpy_version()}; {env['device']} x "
-          f"{env['num_devices']}; {os.cpu_count()} CPU cores; {env['platform']}")
+          f"{env['numpy']}, evosax {version or 'not installed'}, mealpy {mealpy_version()}; "
+          f"{env['device']} x {env['num_devices']}; {os.cpu_count()} CPU cores; "
+          f"{env['platform']}")
     if version is None:
         print("evosax is not installed (pip install -e '.[peers]'): jiwoa's rows only, "
               "no comparison")

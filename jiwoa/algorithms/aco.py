@@ -192,13 +192,13 @@ def sample_solutions(archive: jax.Array, guides: jax.Array, z: jax.Array, xi, lo
 
 
 # Archives up to this size sum |s_e - s_l| over e as one unrolled elementwise expression; larger
-# ones use the archive sorted per coordinate (``jiwoa.ops.sorting.sum_abs_deviation_sorted``). On this 2-core CPU
-# (50 trials x 500 steps, k = m = D = 30, float64) the sum alone takes 0.08 s unrolled, 0.25 s by
-# pairwise halving of a [m, k, D] block and a plain jnp.sum(..., axis=1) over that block 0.5 s:
-# XLA's CPU reduction over a short middle axis is slow, an elementwise fusion with k inputs is
-# not. 64 keeps the unrolled program small. Above it every O(m k D) form is the wrong order: at
-# k = m = 4,096 in 100-D the [m, k, D] block has 1.7e9 elements (6.7 GB in float32) and took 92%
-# of a 4.1 s step; the sorted form is O(k D log k + m D log k).
+# ones use the archive sorted per coordinate (jiwoa.ops.sorting.sum_abs_deviation_sorted). On
+# this 2-core CPU (50 trials x 500 steps, k = m = D = 30, float64) the sum alone takes 0.08 s
+# unrolled, 0.25 s by pairwise halving of a [m, k, D] block and a plain jnp.sum(..., axis=1)
+# over that block 0.5 s: XLA's CPU reduction over a short middle axis is slow, an elementwise
+# fusion with k inputs is not. 64 keeps the unrolled program small. Above it every O(m k D) form
+# is the wrong order: at k = m = 4,096 in 100-D the [m, k, D] block has 1.7e9 elements (6.7 GB
+# in float32) and took 92% of a 4.1 s step; the sorted form is O(k D log k + m D log k).
 _UNROLL_MAX_ARCHIVE = 64
 
 
