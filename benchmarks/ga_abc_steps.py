@@ -4,13 +4,11 @@
                                       [--regime a|b|both] [--rounds 5]
 
 What it measures. The "new" step is the algorithm's ``step`` as the library has it now; the
-"old" step is the same ``step`` traced while ``jiwoa.ops.genetic.elitism``,
-``jiwoa.ops.genetic.generation`` and ``jiwoa.ops.bees.bee_step`` are swapped for their
-formulations before the speed rewrite (``tests/reference/genetic_bees_before.py``, which the
-tests also use to check that both give the same bits). Of these only ``elitism`` differs
-now: the bee colony's rewrites did not survive the bit-for-bit rule, so the ABC and IABC rows
-time the same code twice and show how much two timings of one program differ on this
-machine. Both are compiled in this process as a
+"old" step is the same ``step`` traced while ``jiwoa.ops.genetic.elitism`` is swapped for its
+formulation before the speed rewrite (``tests/reference/genetic_bees_before.py``, which the
+tests also use to check that both give the same bits). The bee colony's rewrites did not
+survive the bit-for-bit rule, so the ABC and IABC rows time the same code twice and show how
+much two timings of one program differ on this machine. Both are compiled in this process as a
 ``jax.jit`` of a ``lax.scan`` of K = 10 steps of the step vmapped over trials (compile time
 excluded), from the same state (init plus one real step), on F1's sphere in float32:
 
@@ -51,13 +49,12 @@ sys.path.insert(0, str(ROOT))
 
 import jiwoa  # noqa: E402
 from jiwoa import core  # noqa: E402
-from jiwoa.ops import bees, genetic  # noqa: E402
+from jiwoa.ops import genetic  # noqa: E402
 from jiwoa.problems import functions  # noqa: E402
 from tests.reference import genetic_bees_before as before  # noqa: E402
 
 # what the old step is traced with: (module, attribute, the old formulation)
-OLD = ((genetic, "elitism", before.elitism), (genetic, "generation", before.generation),
-       (bees, "bee_step", before.bee_step))
+OLD = ((genetic, "elitism", before.elitism),)
 
 
 @contextlib.contextmanager
