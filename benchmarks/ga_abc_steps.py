@@ -32,7 +32,6 @@ that code and vectorises the fused reduction differently.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import platform
 import subprocess
 import sys
@@ -48,26 +47,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import jiwoa  # noqa: E402
-from jiwoa import core  # noqa: E402
 from jiwoa.ops import genetic  # noqa: E402
-from jiwoa.problems import functions  # noqa: E402
 from tests.reference import genetic_bees_before as before  # noqa: E402
+from step_profile import patched, stepped_state  # noqa: E402 (benchmarks/, the script's folder)
 
 # what the old step is traced with: (module, attribute, the old formulation)
 OLD = ((genetic, "elitism", before.elitism),)
-
-
-@contextlib.contextmanager
-def patched(patches):
-    """Set the module attributes of ``patches`` while the block runs, restore them after."""
-    saved = [(m, a, getattr(m, a)) for m, a, _ in patches]
-    try:
-        for m, a, v in patches:
-            setattr(m, a, v)
-        yield
-    finally:
-        for m, a, v in saved:
-            setattr(m, a, v)
 
 
 def step_loop(opt, K):
@@ -82,22 +67,10 @@ def step_loop(opt, K):
     return jax.jit(loop)
 
 
-def sphere_box(dims):
-    return core.Problem(fitness=functions.sphere, lower=np.full(dims, -100.0),
-                        upper=np.full(dims, 100.0), name=f"sphere{dims}")
-
-
 def time_pair(name, trials, pop, dims, K, rounds):
     """Median seconds per step of the old and the new step, and whether their results agree."""
     opt = jiwoa.algorithms.get(name).make(pop, 500)
-    base = jiwoa.problems.get("F1") if dims == 30 else sphere_box(dims)
-    problem, params = core.prepare(opt, base, None, "float32")
-    keys = core.trial_keys(0, trials)
-    init_keys, step_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
-    state = jax.jit(jax.vmap(opt.init, in_axes=(0, None, None)))(init_keys, problem, params)
-    state, _ = jax.jit(jax.vmap(opt.step, in_axes=(0, 0, None, None)))(
-        step_keys, state, problem, params)
-    jax.block_until_ready(state)
+    problem, params, step_keys, state = stepped_state(opt, trials, dims)
     with patched(OLD):
         old = step_loop(opt, K).lower(step_keys, state, problem, params).compile()
     new = step_loop(opt, K).lower(step_keys, state, problem, params).compile()

@@ -43,9 +43,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import jiwoa  # noqa: E402
-from jiwoa import core  # noqa: E402
 from jiwoa.algorithms import lattice as lat_mod  # noqa: E402
-from jiwoa.problems import functions  # noqa: E402
+from step_profile import stepped_state  # noqa: E402 (benchmarks/, the script's folder)
 
 DENSE, SEARCH = 1 << 62, -1  # thresholds that force the dense path / the binary search
 # path -> (slots threshold, merge threshold); None keeps the module's value
@@ -77,16 +76,7 @@ def uptime():
 def setup(trials, pop, dims):
     """The lattice algorithm, its float32 problem and params, keys and a state after a step."""
     opt = jiwoa.algorithms.get("lattice").make(pop, 500)
-    base = (jiwoa.problems.get("F1") if dims == 30 else
-            core.Problem(fitness=functions.sphere, lower=np.full(dims, -100.0),
-                         upper=np.full(dims, 100.0), name=f"sphere{dims}"))
-    problem, params = core.prepare(opt, base, None, "float32")
-    keys = core.trial_keys(0, trials)
-    init_keys, step_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
-    state = jax.jit(jax.vmap(opt.init, in_axes=(0, None, None)))(init_keys, problem, params)
-    state, _ = jax.jit(jax.vmap(opt.step, in_axes=(0, 0, None, None)))(
-        step_keys, state, problem, params)
-    return opt, problem, params, step_keys, jax.block_until_ready(state)
+    return (opt, *stepped_state(opt, trials, dims))
 
 
 def compiled_steps(opt, problem, params, keys, state, steps, slots, merge):

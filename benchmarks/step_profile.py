@@ -111,6 +111,7 @@ def no_clip(positions, lower, upper):
 
 @contextlib.contextmanager
 def patched(patches):
+    """Set the module attributes of ``patches`` while the block runs, restore them after."""
     saved = [(m, a, getattr(m, a)) for m, a, _ in patches]
     try:
         for m, a, v in patches:
@@ -499,6 +500,20 @@ def sphere_box(dims):
                         upper=np.full(dims, 100.0), name=f"sphere{dims}")
 
 
+def stepped_state(opt, trials, dims):
+    """F1 (30-D) or the sphere on [-100, 100]^dims in float32, and ``trials`` vmapped states
+    after init and one real step (ACO's archive sorted, ...): ``(problem, params, step_keys,
+    state)``. Shared by ``ga_abc_steps.py`` and ``lattice_merge.py``."""
+    base = sphere_box(dims) if dims != 30 else jiwoa.problems.get("F1")
+    problem, params = core.prepare(opt, base, None, "float32")
+    keys = core.trial_keys(0, trials)
+    init_keys, step_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
+    state = jax.jit(jax.vmap(opt.init, in_axes=(0, None, None)))(init_keys, problem, params)
+    state, _ = jax.jit(jax.vmap(opt.step, in_axes=(0, 0, None, None)))(
+        step_keys, state, problem, params)
+    return problem, params, step_keys, jax.block_until_ready(state)
+
+
 class Row(NamedTuple):
     label: str
     kind: str      # "step", "part", "nested", "abl"
@@ -522,15 +537,7 @@ def profile(name, trials, pop, dims, K, repeats):
     spec = jiwoa.algorithms.get(name)
     config = {"diagnostics": False} if "diagnostics" in spec.config_fields else {}
     opt = spec.make(pop, 500, **config)
-    base = sphere_box(dims) if dims != 30 else jiwoa.problems.get("F1")
-    problem, params = core.prepare(opt, base, None, "float32")
-    keys = core.trial_keys(0, trials)
-    init_keys, step_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
-    state = jax.jit(jax.vmap(opt.init, in_axes=(0, None, None)))(init_keys, problem, params)
-    # one real step first, so that the state is a stepped one (ACO's archive sorted, ...)
-    state, _ = jax.jit(jax.vmap(opt.step, in_axes=(0, 0, None, None)))(
-        step_keys, state, problem, params)
-    jax.block_until_ready(state)
+    problem, params, step_keys, state = stepped_state(opt, trials, dims)
     parts, ablations = SETUPS[name](opt, dims)
     if name == "aco" and pop > aco_mod._UNROLL_MAX_ARCHIVE:
         K = 2
