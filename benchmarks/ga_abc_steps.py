@@ -49,22 +49,10 @@ sys.path.insert(0, str(ROOT))
 import jiwoa  # noqa: E402
 from jiwoa.ops import genetic  # noqa: E402
 from tests.reference import genetic_bees_before as before  # noqa: E402
-from step_profile import patched, stepped_state  # noqa: E402 (benchmarks/, the script's folder)
+from step_profile import patched, step_loop, stepped_state  # noqa: E402 (benchmarks/, the script's folder)
 
 # what the old step is traced with: (module, attribute, the old formulation)
 OLD = ((genetic, "elitism", before.elitism),)
-
-
-def step_loop(opt, K):
-    """K vmapped steps in one ``lax.scan`` (each step's key folded from the trial's key)."""
-    def loop(keys, state, problem, params):
-        def body(s, i):
-            ks = jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
-            return jax.vmap(opt.step, in_axes=(0, 0, None, None))(ks, s, problem, params)
-
-        return lax.scan(body, state, jnp.arange(K, dtype=jnp.int32))
-
-    return jax.jit(loop)
 
 
 def time_pair(name, trials, pop, dims, K, rounds):

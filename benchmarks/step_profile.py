@@ -485,6 +485,7 @@ def part_loop(fn, K):
 
 
 def step_loop(opt, K):
+    """K vmapped steps in one ``lax.scan`` (each step's key folded from the trial's key)."""
     def loop(keys, state, problem, params):
         def body(s, i):
             ks = jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
