@@ -23,9 +23,8 @@ Readings fixed here:
 
 ``coefficients="scalar"`` (a named option, not the default) draws one r1 and one r2 per particle
 per step, shared over the dimensions: the variant evosax's PSO uses ("sharing r1, r2 across
-dimensions seems more robust", its source says), and Kennedy & Eberhart's 1995 pseudocode can be
-read either way. It draws N hashes per step instead of N D, which is most of the step's cost
-on a CPU (``benchmarks/peers.py`` times both beside evosax). The update is otherwise the same,
+dimensions seems more robust", its source says). It draws N hashes per step instead of N D,
+which is most of the step's cost on a CPU (``benchmarks/peers.py`` times both beside evosax). The update is otherwise the same,
 clamp and walls included; with one coefficient per particle each particle's move is a
 combination of two fixed directions (towards p_i and towards g), so the swarm explores
 fewer directions: the canonical per-dimension draws stay the default.
