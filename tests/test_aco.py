@@ -186,30 +186,6 @@ def test_stable_order_equals_the_dense_ranks(n):
             np.testing.assert_array_equal(want, np.argsort(f + 0.0, kind="stable")[:count])
 
 
-def test_large_archive_step_matches_numpy_transcription():
-    """k = 80 > 64 (sorted sums, sorted ranks) from an unsorted archive: a whole step
-    against the NumPy transcription."""
-    k, dims = 80, 3
-    with jax.enable_x64(True):
-        base = jiwoa.problems.get("F4").with_dtype("float64")
-        problem = jiwoa.Problem(base.fitness, base.lower[:dims], base.upper[:dims], "F4-3d")
-        opt = mod.make(k, 20)
-        params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64),
-                                        mod.SPEC.params(q=0.3, xi=0.85))
-        state = opt.init(jax.random.key(4), problem, params)
-        key = jax.random.key(9)
-        new_state, _ = jax.jit(opt.step)(key, state, problem, params)
-        u, z = _draw(key, k, dims, jnp.float64)
-    lo, hi = np.asarray(problem.lower), np.asarray(problem.upper)
-    archive, fit, _, best_pos, best_f = aco_np.step(
-        np.asarray(state.positions), np.asarray(state.fitness), np.asarray(state.best_position),
-        float(state.best_fitness), np.asarray(u), np.asarray(z), 0.3, 0.85, lo, hi,
-        functions_np.rastrigin)
-    np.testing.assert_allclose(np.asarray(new_state.positions), archive, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(np.asarray(new_state.fitness), fit, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(float(new_state.best_fitness), best_f, rtol=1e-12)
-
-
 @given(seed=st.integers(0, 2**31 - 1))
 def test_archive_update_keeps_the_best_k_sorted(seed):
     rng = np.random.default_rng(seed)
@@ -246,13 +222,15 @@ def test_draws_are_uniform_and_standard_normal():
     np.testing.assert_array_equal(np.asarray(u64, np.float32), u[:30])
 
 
-@pytest.mark.parametrize("t", [0, 1, 6])
-def test_step_matches_numpy_transcription(t):
-    """A whole step from an unsorted (init) and a sorted archive: draws, guides, archive, best."""
+@pytest.mark.parametrize("k, dims, t", [(K, D, 0), (K, D, 1), (K, D, 6), (80, 3, 0)])
+def test_step_matches_numpy_transcription(k, dims, t):
+    """A whole step from an unsorted (init) and a sorted archive: draws, guides, archive, best.
+    k = 80 > 64 takes the large-archive paths (sorted sums, sorted ranks, guide search)."""
     with jax.enable_x64(True):
         base = jiwoa.problems.get("F4").with_dtype("float64")
-        problem = jiwoa.Problem(base.fitness, base.lower[:D], base.upper[:D], "F4-5d")
-        opt = mod.make(K, 20)
+        problem = jiwoa.Problem(base.fitness, base.lower[:dims], base.upper[:dims],
+                                f"F4-{dims}d")
+        opt = mod.make(k, 20)
         params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64),
                                         mod.SPEC.params(q=0.3, xi=0.85))
         state = opt.init(jax.random.key(1), problem, params)
@@ -261,7 +239,7 @@ def test_step_matches_numpy_transcription(t):
             state, _ = step(jax.random.key(50 + i), state, problem, params)
         key = jax.random.key(100 + t)
         new_state, info = step(key, state, problem, params)
-        u, z = _draw(key, K, D, jnp.float64)
+        u, z = _draw(key, k, dims, jnp.float64)
     lo, hi = np.asarray(problem.lower), np.asarray(problem.upper)
     archive, fit, new, best_pos, best_f = aco_np.step(
         np.asarray(state.positions), np.asarray(state.fitness), np.asarray(state.best_position),
@@ -273,7 +251,7 @@ def test_step_matches_numpy_transcription(t):
     np.testing.assert_allclose(float(new_state.best_fitness), best_f, rtol=1e-12)
     assert np.all(np.diff(np.asarray(new_state.fitness)) >= 0)  # sorted after a step
     assert float(new_state.best_fitness) == float(new_state.fitness[0])
-    assert int(new_state.num_evals) == int(state.num_evals) + K
+    assert int(new_state.num_evals) == int(state.num_evals) + k
     assert int(new_state.iteration) == t + 1
     assert np.isfinite(float(info.mean_sigma)) and float(info.mean_sigma) > 0
 
