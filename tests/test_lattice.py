@@ -63,13 +63,19 @@ def _random_list(rng, capacity, num_filled):
     f = np.sort(rng.integers(0, 5, capacity).astype(float))
     f[num_filled:] = np.inf  # empty slots
     f[max(num_filled - 2, 0):num_filled] = np.inf  # filled nodes with NaN (+inf) fitness
+    return _list_fields(rng, f, np.arange(capacity) < num_filled)
+
+
+def _list_fields(rng, fitness, filled):
+    """An open list's fields around the given fitness and filled flags (random other fields)."""
+    capacity = fitness.shape[0]
     return {
-        "positions": rng.normal(size=(capacity, D)), "fitness": f,
+        "positions": rng.normal(size=(capacity, D)), "fitness": fitness,
         "axis": rng.integers(0, D, capacity).astype(np.int32),
         "sign": rng.choice([-1, 1], capacity).astype(np.int32),
         "cursor": rng.integers(0, 2 * D, capacity).astype(np.int32),
         "remaining": rng.integers(0, 2 * D + 1, capacity).astype(np.int32),
-        "filled": np.arange(capacity) < num_filled,
+        "filled": filled,
     }
 
 
@@ -144,14 +150,7 @@ def _tied_list(rng, capacity, num_filled, num_inf, sort):
         f[rng.uniform(size=capacity) < 0.2] = np.inf  # NaN points
         filled = rng.uniform(size=capacity) < 0.8
         f[~filled] = np.inf  # copies of their parents
-    return {
-        "positions": rng.normal(size=(capacity, D)), "fitness": f,
-        "axis": rng.integers(0, D, capacity).astype(np.int32),
-        "sign": rng.choice([-1, 1], capacity).astype(np.int32),
-        "cursor": rng.integers(0, 2 * D, capacity).astype(np.int32),
-        "remaining": rng.integers(0, 2 * D + 1, capacity).astype(np.int32),
-        "filled": filled,
-    }
+    return _list_fields(rng, f, filled)
 
 
 @given(seed=st.integers(0, 2**31 - 1), shape=st.sampled_from(_MERGE_SHAPES),
