@@ -78,7 +78,7 @@ from jax.experimental.compilation_cache import compilation_cache as cc
 __all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PER_UNIT",
            "check_mode", "choose_level", "estimate_seconds", "Program", "CompileInfo",
            "default_cache_dir", "enable_compilation_cache", "cache_dir", "cache_stats",
-           "clear_cache", "reporter", "cache_counts", "compile_count"]
+           "clear_cache", "reporter", "current_reporter", "cache_counts", "compile_count"]
 
 MODES = ("auto", "fast", "full")
 FAST_LEVEL = 2
@@ -205,19 +205,25 @@ def cache_counts() -> dict:
 
 # A callback told when a program starts compiling and how it ended: ``hook(label, None)``
 # before, ``hook(label, info)`` after. The CLI's progress bars set one (see ``reporter``).
-_hook: Callable[[str, CompileInfo | None], None] | None = None
+# The hook is per thread: a program compiled ahead in jiwoa.pipeline's background thread does
+# not report; the thread that uses it reports it (jiwoa.pipeline.compile).
+_hooks = threading.local()
+
+
+def current_reporter() -> Callable[[str, CompileInfo | None], None] | None:
+    """The hook :func:`reporter` installed on this thread, or None."""
+    return getattr(_hooks, "hook", None)
 
 
 @contextmanager
 def reporter(hook: Callable[[str, CompileInfo | None], None] | None) -> Iterator[None]:
     """Within the block, ``hook(label, None)`` is called before each compile of a jiwoa
     program and ``hook(label, CompileInfo)`` after it."""
-    global _hook
-    old, _hook = _hook, hook
+    old, _hooks.hook = current_reporter(), hook
     try:
         yield
     finally:
-        _hook = old
+        _hooks.hook = old
 
 
 class Program:
@@ -254,16 +260,17 @@ class Program:
         ``compiled`` takes the non-static arguments only.
         """
         label = label or self.name
-        if _hook is not None:
-            _hook(label, None)
+        hook = current_reporter()
+        if hook is not None:
+            hook(label, None)
         before = cache_counts()["hits"]
         start = time.perf_counter()
         compiled = self.at(level).lower(*args).compile()
         seconds = time.perf_counter() - start
         source = "cache" if cache_counts()["hits"] > before else "compiled"
         info = CompileInfo(seconds=seconds, level=int(level), source=source)
-        if _hook is not None:
-            _hook(label, info)
+        if hook is not None:
+            hook(label, info)
         return compiled, info
 
 

@@ -23,10 +23,10 @@ from jiwoa import algorithms, analysis, compilation, plotting, problems, report
 from jiwoa.experiments import tables
 from jiwoa.experiments.cells import cell_path, read_cell, write_cell
 from jiwoa.experiments.config import ExperimentConfig
-from jiwoa.experiments.study import Cell, arm_level, run_arm
+from jiwoa.experiments.study import Cell, arm_job, arm_level
 from jiwoa.stopping import STOP_REASONS
 
-__all__ = ["run_experiment"]
+__all__ = ["run_experiment", "prefetch_experiment"]
 
 # jiwoa algorithm name -> column of the paper's Table 4.2
 # the column of an algorithm in the paper's tables is its spec's label (IWOA, A*, ...)
@@ -80,9 +80,41 @@ def run_experiment(config: ExperimentConfig, out: str | Path, *, force: bool = F
     """Run (or resume) ``config``; write every output into ``out``; return REPORT.md's path.
 
     A float64 experiment runs inside ``jax.enable_x64(True)``, whatever the process default.
+    Every arm that has to run is queued on the background compiler first (:mod:`jiwoa.pipeline`),
+    so the next arm's program compiles while the current one runs.
     """
     with jax.enable_x64(config.dtype == "float64" or bool(jax.config.jax_enable_x64)):
         return _run_experiment(config, out, force=force, progress=progress)
+
+
+def prefetch_experiment(config: ExperimentConfig, out: str | Path, *,
+                        force: bool = False) -> None:
+    """Queue the programs of every arm of ``config`` that a run into ``out`` would compute (not
+    the resumed ones) on the background compiler; validates the arms on the way."""
+    with jax.enable_x64(config.dtype == "float64" or bool(jax.config.jax_enable_x64)):
+        for _, _, found, job in _arm_plan(config, Path(out), force):
+            if found is None:
+                job.prefetch()
+
+
+def _arm_plan(config, out: Path, force: bool):
+    """``[(arm, cell path, resumed cells or None, job)]`` in the config's order: an arm whose
+    cells an earlier run left (same fingerprint and level) is resumed, the others get an
+    :class:`jiwoa.experiments.study.ArmJob` (validated, nothing compiled)."""
+    fingerprint = config.fingerprint()
+    rows = []
+    for arm in config.arms:
+        path = cell_path(out, arm.label)
+        level = arm_level(arm, config.functions, num_trials=config.num_trials,
+                          num_steps=config.num_steps, population_size=config.population_size,
+                          compile=config.compile, dtype=config.dtype)
+        found = None if force else _load_cells(path, arm.label, fingerprint, level)
+        job = None if found is not None else arm_job(
+            arm, config.functions, num_trials=config.num_trials, num_steps=config.num_steps,
+            population_size=config.population_size, seed=config.seed, dtype=config.dtype,
+            compile=config.compile, stop=config.stop_rules())
+        rows.append((arm, path, found, job))
+    return rows
 
 
 def _run_experiment(config, out, *, force, progress):
@@ -92,19 +124,15 @@ def _run_experiment(config, out, *, force, progress):
     started = time.perf_counter()
     cells: dict[tuple[str, str], Cell] = {}
     resumed = 0
-    for arm in config.arms:
-        path = cell_path(out, arm.label)
-        level = arm_level(arm, config.functions, num_trials=config.num_trials,
-                          num_steps=config.num_steps, population_size=config.population_size,
-                          compile=config.compile, dtype=config.dtype)
-        found = None if force else _load_cells(path, arm.label, fingerprint, level)
+    plan = _arm_plan(config, out, force)
+    for _, _, found, job in plan:   # compile ahead: arm k + 1's program while arm k runs
+        if found is None:
+            job.prefetch()
+    for arm, path, found, job in plan:
         if progress is not None:
             progress(arm.label + (" (resumed)" if found is not None else ""), found is not None)
         if found is None:
-            found = run_arm(arm, config.functions, num_trials=config.num_trials,
-                            num_steps=config.num_steps, population_size=config.population_size,
-                            seed=config.seed, dtype=config.dtype, compile=config.compile,
-                            stop=config.stop_rules())
+            found = job.run()
             _save_cells(path, found, fingerprint)
         else:
             resumed += 1

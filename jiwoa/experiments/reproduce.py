@@ -30,7 +30,7 @@ import numpy as np
 from scipy import stats
 
 from jiwoa import algorithms, plotting, problems, report
-from jiwoa.experiments.bench import run_experiment
+from jiwoa.experiments.bench import prefetch_experiment, run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
 from jiwoa.experiments.plan import count_steps as plan_steps
 from jiwoa.experiments.plan import load_plan, run_plan
@@ -246,8 +246,11 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     sections, ran = [], {}
-    for name in EXPERIMENTS:
-        config = _configure(name, settings)
+    configs = {name: _configure(name, settings) for name in EXPERIMENTS}
+    for name, config in configs.items():   # every study's programs, queued in order: the
+        if config is not None:             # background compiler keeps one program ahead
+            prefetch_experiment(config, out / name, force=force)
+    for name, config in configs.items():
         if config is None:
             continue
         run_experiment(config, out / name, force=force,

@@ -15,10 +15,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jiwoa import algorithms, analysis, compilation, core, problems, sharding, stopping
+from jiwoa import (algorithms, analysis, compilation, core, pipeline, problems, sharding,
+                   stopping)
 from jiwoa.keys import sharded_trial_keys
 
-__all__ = ["Arm", "Cell", "run_cell", "run_arm", "run_group", "run_study", "sweep_param",
+__all__ = ["Arm", "ArmJob", "Cell", "arm_job", "family_calls", "run_cell", "run_arm", "run_group", "run_study", "sweep_param",
            "sweep_params", "arm_level"]
 
 # a floor for log-scale error curves: errors below it (or exactly 0) are drawn at it
@@ -132,19 +133,49 @@ def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
                 compile_source=info.source)
 
 
-def _problem_groups(optimizer, names, params, dtype):
-    """Validate every problem, then group same-dimension ones as stacks (see
-    :func:`_run_problems`): ``(params, groups, stacked, problem_list)``."""
-    for name in names:  # validate every member before compiling anything
-        core.prepare(optimizer, problems.get(name), params, dtype)
-    _, params = core.prepare(optimizer, problems.get(names[0]), params, dtype)
+def family_calls(names) -> list[tuple[tuple[str, ...], ...]]:
+    """The calls of a study's family program (:func:`jiwoa.problems.stack`): call ``c`` holds,
+    for every family dimension of :func:`jiwoa.problems.family_dims` (always all of them, so
+    every study of the same shapes runs the same program), the names ``[c S, (c + 1) S)`` of
+    that dimension (``S`` its :func:`jiwoa.problems.family_slots`), in the study's order.
+
+    Table 4.2 (F1-F9) is one call; the shifted study (F1s-F6s, F1r-F6r) two, whose 2-4-D
+    slots pad; the coefficient study (all 21) three.
+    """
+    by_dim = {d: [] for d in problems.family_dims()}
+    for name in names:
+        by_dim[problems.get(name).num_dims].append(name)
+    count = max(-(-len(v) // problems.family_slots(d)) for d, v in by_dim.items())
+    return [tuple(tuple(v[c * problems.family_slots(d):(c + 1) * problems.family_slots(d)])
+                  for d, v in by_dim.items()) for c in range(count)]
+
+
+def _family_stacks(call, dtype) -> tuple:
+    """One call's stacks (one per family dimension, padded to its slots), in the run dtype."""
     dt = core.resolve_dtype(dtype)
-    groups = problems.group_by_dimension(names)
-    stacked = tuple(len(g) > 1 for g in groups)
-    problem_list = tuple(problems.stack(g).with_dtype(dt) if len(g) > 1
-                         else core.prepare(optimizer, problems.get(g[0]), params, dtype)[0]
-                         for g in groups)
-    return params, groups, stacked, problem_list
+    return tuple(problems.stack(chunk, problems.family_slots(d), num_dims=d).with_dtype(dt)
+                 for d, chunk in zip(problems.family_dims(), call))
+
+
+def _validated(optimizer, names, params, dtype):
+    """Every problem validated (before anything compiles); the params in the run dtype."""
+    for name in names:
+        core.prepare(optimizer, problems.get(name), params, dtype)
+    return core.prepare(optimizer, problems.get(names[0]), params, dtype)[1]
+
+
+def _map_slots(run, stack):
+    """``run`` on every slot of a family stack, one slot after the other (``lax.map``: inside
+    an iteration the slot is a scalar, so the family's ``lax.switch`` evaluates one function,
+    where under ``vmap`` it would evaluate all of them); a padding slot (``active`` False)
+    runs nothing (``lax.cond`` on an unbatched flag) and returns zeros."""
+    def one(p):
+        shapes = jax.eval_shape(run, p)
+        return jax.lax.cond(p.data.active, run,
+                            lambda _: jax.tree_util.tree_map(
+                                lambda s: jnp.zeros(s.shape, s.dtype), shapes), p)
+
+    return jax.lax.map(one, stack)
 
 
 def _sweep_values(optimizer, params, param: str, values) -> np.ndarray:
@@ -174,87 +205,101 @@ def arm_level(arm: Arm, problem_names, *, num_trials: int, num_steps: int, popul
                                     arm_work(optimizer, tuple(problem_names), padded, dtype))
 
 
-def _run_problems(optimizer, stacked: tuple[bool, ...], keys, problem_list, params):
-    """Every problem x every trial in ONE program.
-
-    ``problem_list[i]`` is a Problem, or (``stacked[i]``) a ``problems.stack`` of same-dimension
-    problems that ``lax.map`` runs one after the other: inside each iteration the function index
-    is a scalar, so ``lax.switch`` evaluates only that function (under ``vmap`` it would
-    evaluate all of them), while the trials stay a vmapped batch.
-    """
-    outs = []
-    for is_stack, problem in zip(stacked, problem_list):
-        if is_stack:
-            outs.append(jax.lax.map(lambda p: core.run_batch(optimizer, keys, p, params),
-                                    problem))
-        else:
-            outs.append(core.run_batch(optimizer, keys, problem, params))
-    return tuple(outs)
+def _run_problems(optimizer, keys, stacks, params):
+    """Every slot of every family stack x every trial in ONE program (:func:`_map_slots`;
+    the trials of a slot are one vmapped batch)."""
+    return tuple(_map_slots(lambda p: core.run_batch(optimizer, keys, p, params), stack)
+                 for stack in stacks)
 
 
-run_problems_program = compilation.Program(_run_problems, static_argnums=(0, 1),
-                                           name="run_arm")
+run_problems_program = compilation.Program(_run_problems, static_argnums=0, name="run_arm")
 
 
-def _run_problems_stopped(optimizer, stacked: tuple[bool, ...], per_step: int, keys,
-                          problem_list, params, values_list):
+def _run_problems_stopped(optimizer, per_step: int, keys, stacks, params, values_list):
     """:func:`_run_problems` under stopping rules (``values_list``: the rules' values of each
-    group, stacked like its problems: every function has its own target)."""
-    outs = []
-    for is_stack, problem, values in zip(stacked, problem_list, values_list):
-        if is_stack:
-            outs.append(jax.lax.map(lambda pv: stopping.run_batch_stopped(
-                optimizer, keys, pv[0], params, pv[1], per_step), (problem, values)))
-        else:
-            outs.append(stopping.run_batch_stopped(optimizer, keys, problem, params, values,
-                                                   per_step))
-    return tuple(outs)
+    stack, one row per slot: every function has its own target)."""
+    def group(stack, values):
+        def run(pv):
+            return stopping.run_batch_stopped(optimizer, keys, pv[0], params, pv[1], per_step)
+
+        def one(pv):
+            shapes = jax.eval_shape(run, pv)
+            return jax.lax.cond(pv[0].data.active, run,
+                                lambda _: jax.tree_util.tree_map(
+                                    lambda s: jnp.zeros(s.shape, s.dtype), shapes), pv)
+
+        return jax.lax.map(one, (stack, values))
+
+    return tuple(group(stack, values) for stack, values in zip(stacks, values_list))
 
 
 run_problems_stopped_program = compilation.Program(_run_problems_stopped,
-                                                   static_argnums=(0, 1, 2),
+                                                   static_argnums=(0, 1),
                                                    name="run_arm_stopped")
 
 
-def _rule_values(stop: stopping.StopRules, group, dtype) -> tuple:
-    """The rules' values of one group of functions; ``stop.target`` is an error f - f*, so each
-    function's target is its optimum plus it."""
+def _rule_values(stop: stopping.StopRules, chunk, slots: int, dtype) -> tuple:
+    """The rules' values of one stack's slots (padding slots repeat the first row, or hold the
+    rules without a target); ``stop.target`` is an error f - f*, so each function's target is
+    its optimum plus it."""
     rows = []
-    for name in group:
+    for name in chunk:
         optimum = problems.get(name).optimum
         if stop.target is not None and optimum is None:
             raise ValueError(f"a target error needs a known optimum; {name} has none")
         absolute = dataclasses.replace(stop, target=None if stop.target is None
                                        else float(optimum) + stop.target)
         rows.append(absolute.values(dtype))
-    if len(group) == 1:
-        return rows[0]
+    pad = rows[0] if rows else dataclasses.replace(
+        stop, target=None if stop.target is None else 0.0).values(dtype)
+    rows += [pad] * (slots - len(rows))
     return tuple(np.stack(leaves) for leaves in zip(*rows))
 
 
-def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
+@dataclasses.dataclass
+class ArmJob:
+    """One arm of a study, ready to compile and run (:func:`arm_job`): the program, its level
+    and arguments of every call. :meth:`prefetch` queues the program on the background
+    compiler (:mod:`jiwoa.pipeline`), :meth:`run` compiles (or takes it) and runs it."""
+
+    arm: Arm
+    names: tuple[str, ...]
+    program: compilation.Program
+    level: int
+    static: tuple
+    args: list
+    calls: list
+    num_trials: int
+    stopped: bool
+
+    def prefetch(self) -> None:
+        pipeline.prefetch(self.program, self.level, *self.static, *self.args[0],
+                          label=self.arm.label)
+
+    def run(self) -> list[Cell]:
+        compiled, info = pipeline.compile(self.program, self.level, *self.static,
+                                          *self.args[0], label=self.arm.label)
+        start = time.perf_counter()
+        results = [jax.block_until_ready(compiled(*a)) for a in self.args]
+        run_s = time.perf_counter() - start
+        return _arm_cells(self, results, info, run_s)
+
+
+def arm_job(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
             seed: int, dtype: Any = None, compile: str = "auto",
-            stop: stopping.StopRules | None = None) -> list[Cell]:
-    """All problems of one arm as ONE compiled call (same-dimension problems stacked).
-
-    One XLA program per arm compiles much faster than one per problem (XLA shares the work of
-    the repeated optimizer code: three 2-4-D problems compile in 2.7 s together against 4.6 s
-    apart). Every problem sees the same trial keys. The program's compile and run seconds are
-    attributed to the cells in proportion to their number of problems (``Cell.compile_s`` /
-    ``run_s`` sum to the arm's totals). ``compile``: "auto", "fast" or "full"
-    (:mod:`jiwoa.compilation`; "auto" judges the work of the whole arm).
-
-    ``stop``: per-trial stopping rules (:class:`jiwoa.stopping.StopRules`; ``target`` is an
-    ERROR f - f*, the same for every function; ``max_time`` is refused: a study's numbers must
-    not depend on the machine's speed). The cells then record each trial's stop.
-    """
+            stop: stopping.StopRules | None = None) -> ArmJob:
+    """Validate an arm and build the arguments of its program (:func:`run_arm`), compiling
+    nothing: bad input raises here, before any program is traced."""
     compilation.check_mode(compile)
     names = tuple(problem_names)
     optimizer, params = arm.build(population_size, num_steps)
-    params, groups, stacked, problem_list = _problem_groups(optimizer, names, params, dtype)
+    params = _validated(optimizer, names, params, dtype)
+    calls = family_calls(names)
     keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     level = compilation.choose_level(compile, "population",
                                      arm_work(optimizer, names, keys.shape[0], dtype))
+    dt = core.resolve_dtype(dtype)
+    stacks = [_family_stacks(call, dt) for call in calls]
     if stop is not None and stop.any:
         if stop.max_time is not None:
             raise ValueError("max_time is not accepted in a study: its numbers would depend on "
@@ -262,50 +307,72 @@ def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
         first, _ = core.prepare(optimizer, problems.get(names[0]), params, dtype)
         initial, per_step = stopping.evals_per_step(optimizer, first, params)
         stopping.check_budget(stop, initial, optimizer.name)
-        dt = core.resolve_dtype(dtype)
-        values_list = tuple(_rule_values(stop, g, dt) for g in groups)
-        compiled, info = run_problems_stopped_program.compile(
-            level, optimizer, stacked, per_step, keys, problem_list, params, values_list,
-            label=arm.label)
-        args = (keys, problem_list, params, values_list)
-    else:
-        stop = None
-        compiled, info = run_problems_program.compile(level, optimizer, stacked, keys,
-                                                      problem_list, params, label=arm.label)
-        args = (keys, problem_list, params)
-    compile_s = info.seconds
-    start = time.perf_counter()
-    outs = jax.block_until_ready(compiled(*args))
-    run_s = time.perf_counter() - start
-    # the trial axis: 0 for a lone problem, 1 under a stack's lax.map
-    outs = tuple(sharding.take(out, num_trials, axis=1 if is_stack else 0)
-                 for out, is_stack in zip(outs, stacked))
+        args = [(keys, st, params, tuple(_rule_values(stop, chunk, problems.family_slots(d), dt)
+                                         for d, chunk in zip(problems.family_dims(), call)))
+                for call, st in zip(calls, stacks)]
+        return ArmJob(arm, names, run_problems_stopped_program, level, (optimizer, per_step),
+                      args, calls, num_trials, True)
+    return ArmJob(arm, names, run_problems_program, level, (optimizer,),
+                  [(keys, st, params) for st in stacks], calls, num_trials, False)
+
+
+def _arm_cells(job: ArmJob, results, info, run_s: float) -> list[Cell]:
+    """The cells of an arm from its calls' outputs."""
+    arm, names, num_trials = job.arm, job.names, job.num_trials
     cells = []
     share = 1.0 / len(names)
-    for group, is_stack, out in zip(groups, stacked, outs):
-        state, trace = out[0], out[1]
-        stops = None if stop is None else jax.tree_util.tree_map(np.asarray, out[2])
-        curves = np.asarray(trace.curve, dtype=np.float64)
-        final = np.asarray(state.best_fitness, dtype=np.float64)
-        moves = getattr(trace.info, "moves", None)
-        moves = None if moves is None else jax.tree_util.tree_map(np.asarray, moves)
-        if not is_stack:
-            curves, final = curves[None], final[None]
-            moves = None if moves is None else jax.tree_util.tree_map(lambda a: a[None], moves)
-            stops = None if stops is None else jax.tree_util.tree_map(lambda a: a[None], stops)
-        for g, name in enumerate(group):
-            edbi = None if moves is None else analysis.edbi(
-                jax.tree_util.tree_map(lambda a: a[g], moves))
-            extra = {} if stops is None else {"stop_reason": stops.reason[g],
-                                              "stop_step": stops.step[g],
-                                              "stop_evals": stops.evals[g]}
-            cells.append(Cell(arm=arm.label, problem=name, optimum=problems.get(name).optimum,
-                              final=final[g], curves=curves[g],
-                              convergence=analysis.convergence_iteration(curves[g]), edbi=edbi,
-                              compile_s=compile_s * share, run_s=run_s * share,
-                              opt_level=info.level, compile_source=info.source, **extra))
+    for call, outs in zip(job.calls, results):
+        for chunk, out in zip(call, outs):
+            if not chunk:
+                continue
+            # [slots, trials, ...]: the trial axis is 1 under the slots' lax.map
+            out = sharding.take(out, num_trials, axis=1)
+            state, trace = out[0], out[1]
+            stops = jax.tree_util.tree_map(np.asarray, out[2]) if job.stopped else None
+            curves = np.asarray(trace.curve, dtype=np.float64)
+            final = np.asarray(state.best_fitness, dtype=np.float64)
+            moves = getattr(trace.info, "moves", None)
+            moves = None if moves is None else jax.tree_util.tree_map(np.asarray, moves)
+            for g, name in enumerate(chunk):
+                edbi = None if moves is None else analysis.edbi(
+                    jax.tree_util.tree_map(lambda a: a[g], moves))
+                extra = {} if stops is None else {"stop_reason": stops.reason[g],
+                                                  "stop_step": stops.step[g],
+                                                  "stop_evals": stops.evals[g]}
+                cells.append(Cell(arm=arm.label, problem=name,
+                                  optimum=problems.get(name).optimum, final=final[g],
+                                  curves=curves[g],
+                                  convergence=analysis.convergence_iteration(curves[g]),
+                                  edbi=edbi, compile_s=info.seconds * share, run_s=run_s * share,
+                                  opt_level=info.level, compile_source=info.source, **extra))
     order = {n: i for i, n in enumerate(names)}
     return sorted(cells, key=lambda c: order[c.problem])
+
+
+def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
+            seed: int, dtype: Any = None, compile: str = "auto",
+            stop: stopping.StopRules | None = None) -> list[Cell]:
+    """All problems of one arm in ONE compiled program (the family layout).
+
+    The program holds one stack per built-in family (:func:`family_calls`: F1-F6 and their
+    variants in 30-D; F7, F8, F9), which function each slot computes is data, so every study
+    of the same algorithm config and shapes (trials, steps, population, dtype) runs the same
+    program: Table 4.2, the shifted and rotated study and the coefficient study compile it
+    once. A study with more functions of a family than its slots calls the program again
+    (``len(family_calls(names))`` calls); every problem sees the same trial keys. One program
+    compiles much faster than one per problem (XLA shares the work of the repeated optimizer
+    code). The program's compile seconds and the calls' run seconds are attributed to the
+    cells in proportion to their number of problems (``Cell.compile_s`` / ``run_s`` sum to
+    the arm's totals). ``compile``: "auto", "fast" or "full" (:mod:`jiwoa.compilation`;
+    "auto" judges the work of the whole arm).
+
+    ``stop``: per-trial stopping rules (:class:`jiwoa.stopping.StopRules`; ``target`` is an
+    ERROR f - f*, the same for every function; ``max_time`` is refused: a study's numbers must
+    not depend on the machine's speed). The cells then record each trial's stop.
+    """
+    return arm_job(arm, problem_names, num_trials=num_trials, num_steps=num_steps,
+                   population_size=population_size, seed=seed, dtype=dtype, compile=compile,
+                   stop=stop).run()
 
 
 def run_group(arm: Arm, problem_names, *, num_trials: int, num_steps: int,
@@ -354,7 +421,7 @@ def sweep_param(arm: Arm, problem_name: str, param: str, values: Iterable[float]
     problem = problems.get(problem_name)
     keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     prepared, params = core.prepare(optimizer, problem, params, dtype)
-    grid = jnp.asarray(values, prepared.dtype)
+    grid = jax.device_put(np.asarray(values, prepared.dtype))
     level = compilation.choose_level(
         compile, "population", len(values) * core.batch_work(optimizer, prepared, keys.shape[0]))
     out = sweep_program(level, optimizer, param, keys, prepared, params, grid)
@@ -374,47 +441,43 @@ def _sweep_batch(optimizer, param: str, keys, problem, params, grid):
 sweep_program = compilation.Program(_sweep_batch, static_argnums=(0, 1), name="sweep_param")
 
 
-def _sweep_problems(optimizer, param: str, stacked: tuple[bool, ...], keys, problem_list,
-                    params, grid):
-    """:func:`_sweep_batch` of every problem in ONE program (same-dimension problems stacked
-    and run one after the other by ``lax.map``, as in :func:`_run_problems`)."""
-    outs = []
-    for is_stack, problem in zip(stacked, problem_list):
-        if is_stack:
-            outs.append(jax.lax.map(
-                lambda p: _sweep_batch(optimizer, param, keys, p, params, grid), problem))
-        else:
-            outs.append(_sweep_batch(optimizer, param, keys, problem, params, grid)[None])
-    return tuple(outs)
+def _sweep_problems(optimizer, param: str, keys, stacks, params, grid):
+    """:func:`_sweep_batch` of every slot of every family stack in ONE program (the slots run
+    one after the other, as in :func:`_run_problems`)."""
+    return tuple(_map_slots(lambda p: _sweep_batch(optimizer, param, keys, p, params, grid),
+                            stack) for stack in stacks)
 
 
-sweep_problems_program = compilation.Program(_sweep_problems, static_argnums=(0, 1, 2),
+sweep_problems_program = compilation.Program(_sweep_problems, static_argnums=(0, 1),
                                              name="sweep_params")
 
 
 def sweep_params(arm: Arm, problem_names, param: str, values: Iterable[float], *,
                  num_trials: int, num_steps: int, population_size: int, seed: int = 0,
                  dtype: Any = None, compile: str = "auto") -> dict[str, np.ndarray]:
-    """:func:`sweep_param` on several problems as ONE compiled call (one program compiles much
-    faster than one per problem): ``{name: [len(values), num_trials]}``, the same numbers as
-    :func:`sweep_param` problem by problem (to float rounding)."""
+    """:func:`sweep_param` on several problems in ONE compiled program (the family layout of
+    :func:`run_arm`; one program compiles much faster than one per problem):
+    ``{name: [len(values), num_trials]}``, the same numbers as :func:`sweep_param` problem by
+    problem (to float rounding)."""
     compilation.check_mode(compile)
     names = tuple(problem_names)
     optimizer, params = arm.build(population_size, num_steps)
     values = _sweep_values(optimizer, params, param, values)
-    params, groups, stacked, problem_list = _problem_groups(optimizer, names, params, dtype)
+    params = _validated(optimizer, names, params, dtype)
     dt = core.resolve_dtype(dtype)
     keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
-    grid = jnp.asarray(values, dt)
+    grid = jax.device_put(np.asarray(values, dt))
     level = compilation.choose_level(
         compile, "population", len(values) * arm_work(optimizer, names, keys.shape[0], dt))
-    compiled, _ = sweep_problems_program.compile(level, optimizer, param, stacked, keys,
-                                                 problem_list, params, grid,
-                                                 label=f"{param} sweep")
-    outs = compiled(keys, problem_list, params, grid)
+    calls = family_calls(names)
+    stacks = [_family_stacks(call, dt) for call in calls]
+    compiled, _ = sweep_problems_program.compile(level, optimizer, param, keys, stacks[0],
+                                                 params, grid, label=f"{param} sweep")
     result = {}
-    for group, out in zip(groups, outs):
-        out = np.asarray(sharding.take(out, num_trials, axis=2), dtype=np.float64)
-        for g, name in enumerate(group):
-            result[name] = out[g]
+    for call, st in zip(calls, stacks):
+        outs = compiled(keys, st, params, grid)
+        for chunk, out in zip(call, outs):
+            out = np.asarray(sharding.take(out, num_trials, axis=2), dtype=np.float64)
+            for g, name in enumerate(chunk):
+                result[name] = out[g]
     return result

@@ -2,15 +2,20 @@
 
 ``F1``..``F9`` are the nine functions of section 4; ``F1s``..``F6s`` their shifted variants
 (optimum moved off the centre of the box, same f*); ``F1r``..``F6r`` the shifted variants turned
-by a fixed random rotation about the optimum (the centre-bias study). Problems are built once and cached, so the
-same name always yields the same fitness function object and hence the same compiled program.
+by a fixed random rotation about the optimum (the centre-bias study). Problems are built once and
+cached, so the same name always yields the same fitness function object and hence the same
+compiled program.
+
+For batched studies the built-in functions of one dimension form a *family*
+(:func:`family_fitness`, :func:`stack`): which member a slot computes is data, so Table 4.2's
+F1-F6, the shifted and the rotated variants share one compiled program per algorithm and shape.
 """
 
 from __future__ import annotations
 
 import functools
+from typing import Any, NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
@@ -19,7 +24,8 @@ from jiwoa.problems import functions
 from jiwoa.problems.functions import SPECS
 
 __all__ = ["names", "get", "functions", "stack", "group_by_dimension", "PAPER_FUNCTIONS",
-           "SHIFTED_FUNCTIONS", "ROTATED_FUNCTIONS", "GROUPS", "base_of"]
+           "SHIFTED_FUNCTIONS", "ROTATED_FUNCTIONS", "GROUPS", "base_of", "Slot", "VARIANTS",
+           "family", "family_dims", "family_slots", "family_fitness"]
 
 PAPER_FUNCTIONS = tuple(SPECS)
 SHIFTED_FUNCTIONS = tuple(f"F{i}s" for i in range(1, 7))
@@ -66,35 +72,157 @@ def get(name: str) -> Problem:
     return _build(name)
 
 
+# ----------------------------------------------------------------------------------------------
+# Families: one compiled program for every built-in function of a dimension
+#
+# A study's programs are keyed by shapes, not by which functions they run: every built-in
+# function of one dimension is a slot of that dimension's *family* (F1-F6 and their shifted and
+# rotated variants in 30-D; F7, F8 and F9 alone in 2-, 3- and 4-D), and which function a slot
+# computes is data (:class:`Slot`). Table 4.2's F1-F6, the shifted F1s-F6s and the rotated
+# F1r-F6r therefore run in one program, whose arguments say which is which.
+
+
+class Slot(NamedTuple):
+    """Which built-in function a slot of a family stack computes (every leaf is data).
+
+    ``index`` is the base function's position in :func:`family` (a ``lax.switch`` branch),
+    ``variant`` 0 (as printed), 1 (shifted: ``f(x + delta)``) or 2 (shifted and rotated:
+    ``f(Q (x - offset) + argmin)``); ``delta``, ``offset``, ``argmin`` ``[D]`` and ``rotation``
+    ``[D, D]`` are the variant's constants (zeros and the identity where unused); ``active``
+    False marks a padding slot, which runs nothing (``jiwoa.experiments.study``).
+    """
+
+    index: Any
+    variant: Any
+    delta: Any
+    offset: Any
+    argmin: Any
+    rotation: Any
+    active: Any
+
+
+VARIANTS = ("centre", "shifted", "rotated")
+
+
+def family(num_dims: int) -> tuple[str, ...]:
+    """The paper's functions of dimension ``num_dims``, in Table 4.2's order (the bases of the
+    family; every variant of a base is one of its slots)."""
+    return tuple(n for n in PAPER_FUNCTIONS if SPECS[n][1] == num_dims)
+
+
+def family_dims() -> tuple[int, ...]:
+    """The dimensions of the built-in families, in order of their first function (30, 2, 3, 4)."""
+    return tuple(dict.fromkeys(SPECS[n][1] for n in PAPER_FUNCTIONS))
+
+
+def family_slots(num_dims: int) -> int:
+    """Slots of one call of a family stack: one per base function (6 in 30-D, else 1), so a
+    study's functions of that dimension run in ceil(count / slots) calls of one program."""
+    return len(family(num_dims))
+
+
+def _has_variants(num_dims: int) -> bool:
+    return any(f"{b}s" in SHIFTED_FUNCTIONS for b in family(num_dims))
+
+
+def _centre(base):
+    def branch(x, slot):
+        return base(x)
+    return branch
+
+
+def _shifted(base):
+    def branch(x, slot):   # functions.make_shifted's arithmetic, with the constant as data
+        return base(x + slot.delta)
+    return branch
+
+
+def _rotated(base):
+    def branch(x, slot):   # functions.make_rotated's arithmetic, with the constants as data
+        return base(slot.rotation @ (x - slot.offset) + slot.argmin)
+    return branch
+
+
 @functools.lru_cache(maxsize=None)
-def _switch_fitness(names: tuple[str, ...]):
-    branches = [get(n).fitness for n in names]
+def family_fitness(num_dims: int):
+    """``fitness(x, slot)`` of the family of ``num_dims``: ONE function for all its members.
 
-    def fitness(x, index):
-        # under vmap over problems, switch evaluates every branch and selects: cheap for these
-        # functions, and it lets one compiled program serve the whole group
-        return lax.switch(index, branches, x)
+    A ``lax.switch`` over (base, variant) pairs; inside a study the slot is a scalar of each
+    ``lax.map`` iteration (not batched over trials or whales), so only the selected branch
+    runs. The branches repeat the arithmetic of :func:`get`'s functions operation for
+    operation (the shift and rotation constants come in as arguments instead of being folded
+    into the program).
+    """
+    bases = [SPECS[n][0] for n in family(num_dims)]
+    if not bases:
+        raise ValueError(f"no built-in function has {num_dims} dimensions; accepted: "
+                         f"{', '.join(str(d) for d in family_dims())}")
+    if _has_variants(num_dims):
+        branches = [make(b) for b in bases for make in (_centre, _shifted, _rotated)]
+        width = len(VARIANTS)
+    else:
+        branches = [_centre(b) for b in bases]
+        width = 1
 
-    fitness.__name__ = "switch_" + "_".join(names)
+    def fitness(x, slot):
+        if len(branches) == 1:
+            return branches[0](x, slot)
+        which = slot.index * width + (slot.variant if width > 1 else 0)
+        return lax.switch(which, branches, x, slot)
+
+    fitness.__name__ = f"family_{num_dims}d"
     return fitness
 
 
-def stack(names) -> Problem:
-    """Problems of the same dimension as ONE batched Problem (leading axis = problem).
+def _slot(name: str | None, num_dims: int) -> Slot:
+    """The host (NumPy float64) slot of ``name``; None: a padding slot."""
+    zeros, eye = np.zeros(num_dims), np.eye(num_dims)
+    if name is None:
+        return Slot(np.int32(0), np.int32(0), zeros, zeros, zeros, eye, np.bool_(False))
+    base = base_of(name)
+    index = family(num_dims).index(base)
+    if name == base:
+        return Slot(np.int32(index), np.int32(0), zeros, zeros, zeros, eye, np.bool_(True))
+    _, _, low, high, _, argmin = SPECS[base]
+    offset = functions.shift_vector(num_dims, low, high, int(base[1:]))
+    argmin = np.asarray(argmin, np.float64)
+    if name.endswith("s"):
+        return Slot(np.int32(index), np.int32(1), argmin - offset, zeros, zeros, eye,
+                    np.bool_(True))
+    return Slot(np.int32(index), np.int32(2), zeros, offset, argmin,
+                functions.rotation_matrix(num_dims, int(base[1:])), np.bool_(True))
 
-    ``lower``/``upper`` are ``[len(names), num_dims]`` and ``data`` is the function index, so
-    ``jax.vmap`` over the problem axis runs all of them in one compiled program. Slicing the
-    leaves at ``i`` gives problem ``names[i]``.
+
+def stack(names, slots: int | None = None, *, num_dims: int | None = None) -> Problem:
+    """Built-in problems of one dimension as ONE batched Problem (leading axis = slot).
+
+    ``lower``/``upper`` are ``[slots, num_dims]`` and ``data`` a :class:`Slot` per member
+    (host NumPy; ``Problem.with_dtype`` casts it), the fitness :func:`family_fitness`: the same
+    function object for every stack of that dimension, so every stack of the same shape runs
+    in the same compiled program (its name, pytree metadata like the function, is the
+    family's, not its members'). ``slots`` (default ``len(names)``) pads with inactive slots
+    (the first member's box); with no ``names``, ``num_dims`` names the family and every slot
+    pads (a call of a study in which that family has nothing to run). Slicing the leaves at ``i < len(names)`` gives problem
+    ``names[i]``.
     """
     names = tuple(names)
-    members = [get(n) for n in names]
-    dims = {m.num_dims for m in members}
+    dims = {get(n).num_dims for n in names} | ({num_dims} if num_dims is not None else set())
     if len(dims) != 1:
-        raise ValueError(f"stack needs problems of one dimension; got {sorted(dims)} for {names}")
-    return Problem(fitness=_switch_fitness(names),
-                   lower=np.stack([np.asarray(m.lower) for m in members]),
-                   upper=np.stack([np.asarray(m.upper) for m in members]),
-                   name="+".join(names), data=jnp.arange(len(names), dtype=jnp.int32))
+        raise ValueError(f"stack needs problems of one dimension; got {sorted(dims)} for {names}"
+                         if names else "stack needs at least one problem or num_dims")
+    num_dims = dims.pop()
+    slots = len(names) if slots is None else int(slots)
+    if slots < max(len(names), 1):
+        raise ValueError(f"slots must be >= max(1, the number of problems = {len(names)}); got "
+                         f"{slots}")
+    padded = list(names) + [None] * (slots - len(names))
+    first = names[0] if names else family(num_dims)[0]
+    boxes = [get(n if n is not None else first) for n in padded]
+    data = Slot(*(np.stack(leaves) for leaves in zip(*(_slot(n, num_dims) for n in padded))))
+    return Problem(fitness=family_fitness(num_dims),
+                   lower=np.stack([np.asarray(m.lower, np.float64) for m in boxes]),
+                   upper=np.stack([np.asarray(m.upper, np.float64) for m in boxes]),
+                   name=f"family_{num_dims}d", data=data)
 
 
 def group_by_dimension(names) -> list[tuple[str, ...]]:
