@@ -23,7 +23,7 @@ LAYERS = {
     "jiwoa.ops.random": 0, "jiwoa.ops.sorting": 0, "jiwoa.numerics": 0, "jiwoa.sharding": 0, "jiwoa.compilation": 0,
     "jiwoa.chaos": 0, "jiwoa.schedules": 0, "jiwoa.analysis": 0, "jiwoa.report": 0,
     "jiwoa.version": 0, "jiwoa.problems.functions": 0, "jiwoa.ops": 0,
-    "jiwoa.keys": 1,
+    "jiwoa.keys": 1, "jiwoa.pipeline": 1,
     "jiwoa.core": 2, "jiwoa.ask_tell": 2, "jiwoa.objective": 2,
     "jiwoa.ops.population": 3, "jiwoa.ops.whale": 3, "jiwoa.ops.genetic": 3,
     "jiwoa.ops.bees": 3, "jiwoa.algorithms": 3, "jiwoa.problems": 3,
