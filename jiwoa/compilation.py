@@ -75,6 +75,8 @@ from typing import Any, Callable, Iterator
 import jax
 from jax.experimental.compilation_cache import compilation_cache as cc
 
+from jiwoa import program_store
+
 __all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PER_UNIT",
            "check_mode", "choose_level", "estimate_seconds", "Program", "CompileInfo",
            "default_cache_dir", "enable_compilation_cache", "cache_dir", "cache_stats",
@@ -136,21 +138,28 @@ def level_name(level: int) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class CompileInfo:
-    """How a program came to be: ``seconds`` of lowering + compiling (or loading), the XLA
-    ``level``, and ``source``: "compiled" or "cache" (loaded from the persistent cache)."""
+    """How a program came to be: ``seconds`` of tracing, lowering and compiling (or loading),
+    the XLA ``level``, ``source``: "compiled" or "cache" (the XLA program was loaded from the
+    persistent cache), and ``traced``: False when the program came from the store of exported
+    programs (:mod:`jiwoa.program_store`), so no Python was traced."""
 
     seconds: float
     level: int
     source: str
+    traced: bool = True
 
     def to_json(self) -> dict:
         return {"compile_seconds": self.seconds, "opt_level": self.level,
-                "compile_source": self.source}
+                "compile_source": self.source, "compile_traced": self.traced}
 
 
 _counts = {"hits": 0, "misses": 0, "requests": 0}
 _lock = threading.Lock()
 _listening = False
+# The counts of the compile running in this thread (Program.compile): JAX reports a cache hit
+# in the thread that asked for the program, so two compiles in two threads never see each
+# other's hits.
+_local = threading.local()
 
 
 def _on_event(event: str, **kwargs) -> None:
@@ -160,6 +169,24 @@ def _on_event(event: str, **kwargs) -> None:
     if key is not None:
         with _lock:
             _counts[key] += 1
+        mine = getattr(_local, "counts", None)
+        if mine is not None:
+            mine[key] += 1
+
+
+@contextmanager
+def _thread_counts() -> Iterator[dict]:
+    """Persistent-cache events of this thread within the block."""
+    _listen()
+    outer = getattr(_local, "counts", None)
+    mine = _local.counts = {"hits": 0, "misses": 0, "requests": 0}
+    try:
+        yield mine
+    finally:
+        _local.counts = outer
+        if outer is not None:
+            for k, v in mine.items():
+                outer[k] += v
 
 
 def _listen() -> None:
@@ -257,18 +284,25 @@ class Program:
     def compile(self, level: int, *args, label: str | None = None):
         """Lower and compile for ``args`` at ``level``: ``(compiled, CompileInfo)``.
 
-        ``compiled`` takes the non-static arguments only.
+        ``compiled`` takes the non-static arguments only. With the persistent cache on, a
+        program of jiwoa's own code and values goes through the store of exported programs
+        (:mod:`jiwoa.program_store`): found there, it is compiled without tracing. Safe to call
+        from several threads at once.
         """
         label = label or self.name
         hook = current_reporter()
         if hook is not None:
             hook(label, None)
-        before = cache_counts()["hits"]
         start = time.perf_counter()
-        compiled = self.at(level).lower(*args).compile()
+        with _thread_counts() as counts:
+            stored = program_store.compile_program(self, int(level), args)
+            if stored is None:
+                compiled, traced = self.at(level).lower(*args).compile(), True
+            else:
+                compiled, traced = stored
         seconds = time.perf_counter() - start
-        source = "cache" if cache_counts()["hits"] > before else "compiled"
-        info = CompileInfo(seconds=seconds, level=int(level), source=source)
+        source = "cache" if counts["hits"] > 0 else "compiled"
+        info = CompileInfo(seconds=seconds, level=int(level), source=source, traced=traced)
         if hook is not None:
             hook(label, info)
         return compiled, info
@@ -305,13 +339,17 @@ def cache_dir() -> Path | None:
 
 
 def enable_compilation_cache(path: str | os.PathLike | None = None, *,
-                             min_compile_seconds: float = 0.05) -> Path | None:
+                             min_compile_seconds: float = 0.05,
+                             store: bool = True) -> Path | None:
     """Keep compiled programs on disk and load them in later processes.
 
     ``path``: the folder (created if needed); default :func:`default_cache_dir`. Returns the
     folder, or None when ``JIWOA_CACHE_DIR`` turns the cache off and no ``path`` is given.
     Programs that compiled in under ``min_compile_seconds`` are not written (JAX's own
     default is 1 s, which would keep out every program compiled at the fast level).
+    ``store``: also keep jiwoa's programs exported in ``<path>/exported`` so that a later
+    process compiles them without tracing (:mod:`jiwoa.program_store`; the environment
+    variable ``JIWOA_PROGRAM_STORE=off`` turns it off too).
 
     This sets JAX's process-wide options ``jax_compilation_cache_dir`` and
     ``jax_persistent_cache_min_compile_time_secs``: it is a choice for the whole process, made
@@ -331,6 +369,7 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, *,
         raise ValueError(f"compilation cache folder {str(path)!r} cannot be created: "
                          f"{err}") from None
     _listen()
+    program_store.set_enabled(store)
     current = jax.config.jax_compilation_cache_dir
     if current and Path(current) != path:
         cc.reset_cache()  # JAX opens its cache once per process: reopen at the new folder
@@ -341,19 +380,25 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, *,
 
 
 def cache_stats(path: str | os.PathLike | None = None) -> dict:
-    """``{"path", "entries", "bytes"}`` of a cache folder (default :func:`default_cache_dir`)."""
+    """``{"path", "entries", "exported", "bytes"}`` of a cache folder (default
+    :func:`default_cache_dir`): XLA programs, exported programs (``exported/``,
+    :mod:`jiwoa.program_store`) and the bytes of every file, both stores together."""
     path = default_cache_dir() if path is None else Path(path)
     if path is None or not path.is_dir():
-        return {"path": None if path is None else str(path), "entries": 0, "bytes": 0}
+        return {"path": None if path is None else str(path), "entries": 0, "exported": 0,
+                "bytes": 0}
     files = [p for p in path.rglob("*") if p.is_file()]
     return {"path": str(path), "entries": sum(1 for p in files if p.name.endswith("-cache")),
+            "exported": len(program_store.entries(path / program_store.SUBDIR)),
             "bytes": sum(p.stat().st_size for p in files)}
 
 
 def clear_cache(path: str | os.PathLike | None = None) -> dict:
-    """Delete every entry of a cache folder (default :func:`default_cache_dir`); returns the
+    """Delete every entry of a cache folder (default :func:`default_cache_dir`), the exported
+    programs with the XLA ones, and this process's memory of exported programs; returns the
     :func:`cache_stats` it had."""
     stats = cache_stats(path)
     if stats["path"] is not None and Path(stats["path"]).is_dir():
         shutil.rmtree(stats["path"])
+    program_store.forget()
     return stats
