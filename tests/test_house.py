@@ -21,6 +21,7 @@ MAX_LINES = 450
 # layer of every module (docs/design.md); a module may import from its own layer or below
 LAYERS = {
     "jiwoa.ops.random": 0, "jiwoa.ops.sorting": 0, "jiwoa.numerics": 0, "jiwoa.sharding": 0, "jiwoa.compilation": 0,
+    "jiwoa.program_key": 0, "jiwoa.program_store": 0,
     "jiwoa.chaos": 0, "jiwoa.schedules": 0, "jiwoa.analysis": 0, "jiwoa.report": 0,
     "jiwoa.version": 0, "jiwoa.problems.functions": 0, "jiwoa.ops": 0,
     "jiwoa.keys": 1, "jiwoa.pipeline": 1,
