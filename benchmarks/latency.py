@@ -62,6 +62,7 @@ PRELUDE = textwrap.dedent(f"""
         lambda name, secs, **kw: _dur.__setitem__(name, _dur[name] + secs))
     monitoring.register_event_listener(lambda name, **kw: _hits.update([name]))
     import jiwoa
+    jiwoa.minimize   # `import jiwoa` loads its public API on first use: count it as import
     _t_import = time.perf_counter() - _t0
     def _report(extra):
         d = dict(_dur)

@@ -1,6 +1,7 @@
 """The structure of the package (docs/design.md, "The house"), checked from the source text.
 
-No import circle, no function-level import, every import to the same or a lower layer, no
+No import circle, no function-level import (but the declared ``DEFERRED_IMPORTS``), every
+import to the same or a lower layer, no
 import of another package's private name, modules under 450 lines unless they say why, every
 algorithm module exporting the same names, and no reference to files outside the repository.
 Pure AST work: nothing is imported, nothing compiled.
@@ -23,7 +24,8 @@ LAYERS = {
     "jiwoa.ops.random": 0, "jiwoa.ops.sorting": 0, "jiwoa.numerics": 0, "jiwoa.sharding": 0, "jiwoa.compilation": 0,
     "jiwoa.program_key": 0, "jiwoa.program_store": 0,
     "jiwoa.chaos": 0, "jiwoa.schedules": 0, "jiwoa.analysis": 0, "jiwoa.report": 0,
-    "jiwoa.version": 0, "jiwoa.problems.functions": 0, "jiwoa.ops": 0,
+    "jiwoa.version": 0, "jiwoa.problems.functions": 0, "jiwoa.ops": 0, "jiwoa.catalog": 0,
+    "jiwoa.cache_folder": 0,
     "jiwoa.keys": 1, "jiwoa.pipeline": 1,
     "jiwoa.core": 2, "jiwoa.ask_tell": 2, "jiwoa.objective": 2,
     "jiwoa.ops.population": 3, "jiwoa.ops.whale": 3, "jiwoa.ops.genetic": 3,
@@ -33,7 +35,7 @@ LAYERS = {
     "jiwoa.uav": 5,
     "jiwoa.dynamics": 6, "jiwoa.plotting": 6,
     "jiwoa.experiments": 7,
-    "jiwoa.cli": 8, "jiwoa": 9,
+    "jiwoa.cli": 8, "jiwoa.cli_commands": 8, "jiwoa": 9,
 }
 
 
@@ -91,14 +93,76 @@ def _imports(module: str):
                 yield node, target, name, alias
 
 
+# The declared exceptions to "no function-level import" (docs/design.md, "The house"): the
+# command line answers --help, --version, `jiwoa cache` and argument errors without importing
+# jax (tests/test_cli_start.py). Each entry is "module:function" -> (the modules it may import,
+# None where the name is computed, and why). Nothing else in the package imports inside a
+# function or block, by an import statement or by importlib.import_module / __import__.
+DEFERRED_IMPORTS = {
+    "jiwoa.cli:main": (
+        ("jiwoa.cli_commands",),
+        "the command line's lazy dispatch: the parser, the argument checks and `jiwoa cache` "
+        "are plain Python; the commands that run work (jiwoa.cli_commands, which brings jax, "
+        "NumPy, matplotlib and tqdm) are imported when one runs"),
+    "jiwoa:__getattr__": (
+        None,
+        "the package's public names load on first use (PEP 562): Python imports jiwoa/"
+        "__init__.py before jiwoa.cli, so an eager `import jax` here would make every command "
+        "line start import it"),
+    "jiwoa.result:MinimizeResult.plot": (
+        ("matplotlib.pyplot",),
+        "matplotlib only when a plot is drawn: 0.3-0.4 s, and it must not pick a backend for "
+        "a notebook (jiwoa/result.py)"),
+}
+
+
+def _deferred_imports(tree: ast.Module):
+    """(enclosing function as "Class.function" or "<module>", line, imported module or None)
+    of every import that is not a top-level statement: import statements inside a function or
+    block, and every importlib.import_module / __import__ call."""
+    out = []
+
+    def literal(call):
+        arg = call.args[0] if call.args else None
+        return arg.value if isinstance(arg, ast.Constant) and isinstance(arg.value, str) else None
+
+    def visit(node, scope):
+        for child in ast.iter_child_nodes(node):
+            inner = scope
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                inner = child.name if scope == "<module>" else f"{scope}.{child.name}"
+            if isinstance(child, ast.Import):
+                out.extend((scope, child.lineno, a.name) for a in child.names)
+            elif isinstance(child, ast.ImportFrom):
+                base = "." * child.level + (child.module or "")
+                out.extend((scope, child.lineno, f"{base}.{a.name}") for a in child.names)
+            elif isinstance(child, ast.Call):
+                func = child.func
+                name = (func.attr if isinstance(func, ast.Attribute) else
+                        func.id if isinstance(func, ast.Name) else None)
+                if name in ("import_module", "__import__"):
+                    out.append((scope, child.lineno, literal(child)))
+            visit(child, inner)
+
+    for stmt in tree.body:   # the top-level import statements are the rule
+        if not isinstance(stmt, (ast.Import, ast.ImportFrom)):
+            visit(ast.Module(body=[stmt], type_ignores=[]), "<module>")
+    return out
+
+
 def test_no_function_level_imports():
-    lazy = []
+    lazy, found = [], set()
     for module, tree in TREES.items():
-        top = set(map(id, tree.body))
-        for node in ast.walk(tree):
-            if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in top:
-                lazy.append(f"{module}:{node.lineno}")
+        for scope, line, target in _deferred_imports(tree):
+            site = f"{module}:{scope}"
+            allowed = DEFERRED_IMPORTS.get(site)
+            if allowed is not None and (allowed[0] is None or target in allowed[0]):
+                found.add(site)
+                continue
+            lazy.append(f"{module}:{line} ({scope}) imports {target}")
     assert not lazy, f"imports inside functions or blocks: {lazy}"
+    assert found == set(DEFERRED_IMPORTS), \
+        f"declared deferred imports that are gone: {sorted(set(DEFERRED_IMPORTS) - found)}"
 
 
 def test_no_import_circle():
