@@ -200,6 +200,27 @@ def test_warm_compile_in_process_calls_no_jiwoa_python(store, monkeypatch):
     assert info.to_json()["compile_traced"] is False
 
 
+def test_an_equal_closure_built_again_shares_the_program(store):
+    """Two fitness closures of equal contents are two objects (two argument trees) with one
+    key: the second compile takes the first one's export, and its result takes its own tree."""
+    opt, keys, _, params = _iwoa_f8()
+
+    def shifted_f8():
+        problem = problems.get("F8")
+        fitness = functions.make_shifted(problem.fitness, np.array([0.3, 0.4, 0.5]),
+                                         np.asarray(problem.argmin))
+        return core.prepare(opt, dataclasses.replace(problem, fitness=fitness), params)[0]
+
+    first, second = shifted_f8(), shifted_f8()
+    assert first.fitness is not second.fitness
+    c1, info1 = core.run_batch_program.compile(2, opt, keys, first, params)
+    c2, info2 = core.run_batch_program.compile(2, opt, keys, second, params)
+    assert info1.traced and not info2.traced
+    assert _digest(c2(keys, second, params)) == _digest(c1(keys, first, params))
+    with pytest.raises(TypeError, match="compiled for arguments"):
+        c2(keys, first, params)   # like a jax Compiled: the tree it was compiled for
+
+
 def test_the_planner_outputs_come_back_as_their_pytrees(store):
     """PathTerms, tuples and the planner's arrays rebuilt from the stored output structure;
     ``refine=None`` is a static None, and the plan's curve-only trace has no info leaves."""
