@@ -58,6 +58,13 @@ Where it lives: ``$JIWOA_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/jiwoa/xla`` 
 on Windows). ``jiwoa cache`` prints its location and size, ``jiwoa cache --clear`` empties it;
 deleting the folder is always safe. JAX treats the cache as trusted: do not point it at a
 folder others can write to.
+
+**Exported programs.** JAX's key is the lowered program, so a warm run still traces and lowers
+every program. With the cache on, :meth:`Program.compile` also keeps jiwoa's own programs as
+``jax.export`` modules in ``<folder>/exported/`` under a key of the Python values
+(:mod:`jiwoa.program_key`, :mod:`jiwoa.program_store`): a later process compiles them without
+tracing (``CompileInfo.traced`` False). ``JIWOA_PROGRAM_STORE=off`` or
+``enable_compilation_cache(store=False)`` turns that store alone off.
 """
 
 from __future__ import annotations
