@@ -12,6 +12,7 @@ from jiwoa import algorithms
 from jiwoa.algorithms import abc as abc_mod
 from jiwoa.algorithms import iabc as iabc_mod
 from jiwoa.ops import bees
+from tests.helpers import assert_pinned_run
 from tests.reference import abc_np
 from tests.reference import genetic_bees_before as before
 from tests.reference.functions_np import random_search_median
@@ -277,23 +278,38 @@ def test_beats_random_search(name, function):
     assert ours < random_search_median(function, pop * (steps + 1), 10)
 
 
-# Whole seeded runs against digests taken with the code before the GA / bee-colony speed work
-# (tests/reference/genetic_bees_before.py): limit_factor 0.004 (limit 1.8) makes scouts fire.
-# 30-D F4 (F1 was checked too when they were taken, and left out to keep the suite short).
+# Whole seeded runs against the code before the GA / bee-colony speed work (tests/reference/
+# genetic_bees_before.py): limit_factor 0.004 (limit 1.8) makes scouts fire. 30-D F4 (F1 was
+# checked too when they were pinned, and left out to keep the suite short). The bee colony's
+# code is unchanged since, so the pins guard against a change of what it computes. They were
+# sha256 digests of the runs, taken on one machine; XLA's CPU code follows the host's
+# instruction set (a digest fails on a CPU without FMA), so the same runs are pinned by their
+# sums (taken where the digests held) to rounding: tests/helpers.py, PINNED_RTOL. ABC with
+# scouts in float32 is not pinned: on SSE4.2 (XLA_FLAGS=--xla_cpu_max_isa=SSE4_2) an onlooker's
+# choice at step 9, between values within float32 rounding of each other, goes the other way
+# and the run follows another path, so no value of it holds across machines (the float64 run,
+# and IABC's float32 one, are pinned).
 _SCOUT = {"limit_factor": 0.004}
 _PINNED = {
-    ("abc", "F4", "float32", ""): "fba63fa4c2ece351",
-    ("abc", "F4", "float64", ""): "d965dc49618e12d7",
-    ("iabc", "F4", "float32", ""): "0b4de7585b70b9d5",
-    ("iabc", "F4", "float64", ""): "b0d65c42b46082f7",
-    ("abc", "F4", "float32", "scout"): "54f87e80128d8f24",
-    ("abc", "F4", "float64", "scout"): "d7d8f7ac9186e298",
-    ("iabc", "F4", "float32", "scout"): "999778f53a59f096",
-    ("iabc", "F4", "float64", "scout"): "14712d07934c5c8d",
+    ("abc", "F4", "float32", ""): [1090.7230224609375, 15840.10498046875, 41244.9450378418,
+                                   20277.191449807386],
+    ("abc", "F4", "float64", ""): [1126.9792102544432, 15799.255496530403, 41555.73790884955,
+                                   20665.397169231142],
+    ("iabc", "F4", "float32", ""): [1051.531005859375, 15647.622192382812, 39385.581298828125,
+                                    17806.594546031538],
+    ("iabc", "F4", "float64", ""): [1095.4998688252451, 15689.326523259275, 40010.92537912834,
+                                    18572.181972586695],
+    ("abc", "F4", "float64", "scout"): [1129.170588315479, 15977.64386468093, 45459.878487014576,
+                                        22132.588789268182],
+    ("iabc", "F4", "float32", "scout"): [1138.1095581054688, 15923.21728515625, 42928.08889770508,
+                                         20278.21687527373],
+    ("iabc", "F4", "float64", "scout"): [1083.3114810820466, 15652.191784481789, 42305.91011285825,
+                                         19747.5413684958],
 }
 
 
 @pytest.mark.parametrize("name,fn,dtype,variant", sorted(_PINNED))
-def test_pinned_runs_are_bit_identical_to_before(name, fn, dtype, variant):
+def test_pinned_runs_equal_the_code_before_to_rounding(name, fn, dtype, variant):
     params = _SCOUT if variant == "scout" else None
-    assert before.run_digest(name, fn, dtype, params) == _PINNED[name, fn, dtype, variant]
+    assert_pinned_run(*before.seeded_run(name, fn, dtype, params),
+                      _PINNED[name, fn, dtype, variant], dtype)

@@ -1,6 +1,7 @@
 """The altitude band above ground level (``[scene] altitude_reference = "agl"``, issue 14 item 2).
 
-The default ("amsl") gives today's cost terms bit for bit on the shipped terrain scene; with
+The default is "amsl", bit for bit, and gives the cost terms of the code before to float32
+rounding on the shipped terrain scene; with
 "agl" the band penalty and F3 read the height above the ground (NumPy oracles), the endpoint
 check names the key, voxel A*'s occupancy blocks voxels outside the AGL band, and a short
 `jiwoa plan` of ``configs/plan_terrain.toml`` runs. One path shape per scene kind.
@@ -30,7 +31,15 @@ TERRAIN_PLAN = ROOT / "configs" / "plan_terrain.toml"
 CFG = PathConfig(num_waypoints=8, num_samples=128)
 
 # `evaluate` of three seeded decision vectors on configs/plan_terrain.toml's scene, float32, as
-# computed by the code before altitude_reference existed (float.hex of the float32 values)
+# computed by the code before altitude_reference existed (float.hex of the float32 values), on
+# one machine. XLA's CPU code follows the host's instruction set (FMA contraction, vector
+# width): these bits are not a property of the code, and an AMD EPYC (AVX2, FMA) gives costs
+# 1 ulp away. They are compared to GOLDEN_RTOL relative (about 8 float32 ulps; measured: at
+# most 3 ulps on AVX2 with FMA, and on AVX and SSE4.2 without it, XLA_FLAGS=--xla_cpu_max_isa),
+# but pitch: it sums |dz| - tan(max_pitch) |dxy| over the dense segments, a difference of
+# lengths, whose rounding is relative to those lengths (the path's length), not to the small
+# excess (measured: 100 ulps, 4.8e-5 of 4.34, for a path of 655).
+GOLDEN_RTOL = 1e-6
 GOLDEN = {
     "cost": ["0x1.1ecb120000000p+18", "0x1.61107e0000000p+19", "0x1.cb827e0000000p+21"],
     "threat": ["0x1.5e47580000000p+7", "0x1.f955ca0000000p+7", "0x1.0cf0f40000000p+9"],
@@ -51,17 +60,26 @@ def _terrain_raw(**change):
     return tomllib.loads(TERRAIN_PLAN.read_text())["scene"] | change
 
 
-def test_default_reference_is_todays_cost_bit_for_bit():
+def _golden_terms(scene):
+    lo, hi = decision_bounds(scene, CFG)
+    x = np.random.default_rng(7).uniform(lo, hi, size=(3, lo.size)).astype(np.float32)
+    return jax.jit(jax.vmap(lambda v: evaluate(v, scene, CostParams(), CFG)))(jnp.asarray(x))
+
+
+def test_default_reference_is_amsl_and_todays_cost():
     raw = _terrain_raw()
-    for scene in (parse_scene(raw), parse_scene(raw | {"altitude_reference": "amsl"})):
-        assert scene.altitude_reference == "amsl"
-        lo, hi = decision_bounds(scene, CFG)
-        x = np.random.default_rng(7).uniform(lo, hi, size=(3, lo.size)).astype(np.float32)
-        terms = jax.jit(jax.vmap(lambda v, s=scene: evaluate(v, s, CostParams(), CFG)))(
-            jnp.asarray(x))
-        for k, want in GOLDEN.items():
-            got = [float(v).hex() for v in np.asarray(getattr(terms, k), dtype=np.float64)]
-            assert got == want, k
+    default, amsl = parse_scene(raw), parse_scene(raw | {"altitude_reference": "amsl"})
+    assert default.altitude_reference == amsl.altitude_reference == "amsl"
+    terms, amsl_terms = _golden_terms(default), _golden_terms(amsl)
+    length = np.asarray(terms.length, np.float64)
+    for k, want in GOLDEN.items():
+        got = np.asarray(getattr(terms, k), np.float64)
+        # bit for bit where that holds: the same machine, the default against an explicit amsl
+        np.testing.assert_array_equal(got, np.asarray(getattr(amsl_terms, k), np.float64), k)
+        want = np.array([float.fromhex(h) for h in want])
+        scale = length if k == "pitch" else np.abs(want)
+        assert np.all(np.abs(got - want) <= GOLDEN_RTOL * scale), (k, got.tolist(), want.tolist())
+    for scene in (default, amsl):
         assert "altitude_reference" not in scene_to_dict(scene)   # plan.json as before
 
 

@@ -9,9 +9,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import jiwoa
-from jiwoa import algorithms
+from jiwoa import algorithms, compilation, core
 from jiwoa.algorithms import ga, iga
+from jiwoa.keys import trial_keys
 from jiwoa.ops import genetic
+from tests.helpers import assert_pinned_run
 from tests.reference import functions_np, ga_np
 from tests.reference import genetic_bees_before as before
 
@@ -256,7 +258,7 @@ def test_iga_mutates_about_half_a_gene_per_child():
 
 # ----------------------------------------------------------------------------------------------
 # The rewritten elitism against the formulation it replaced (tests/reference/
-# genetic_bees_before.py), bit for bit, and whole seeded runs against digests of the old code
+# genetic_bees_before.py), bit for bit, and whole seeded runs against the old code
 
 _elitism_before = jax.jit(before.elitism, static_argnums=4)
 
@@ -286,14 +288,54 @@ def test_elitism_is_bit_identical_to_before(dtype, num_elites, seed):
         np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
 
 
-# digests of GA and IGA runs with the code before elitism was rewritten (30-D F4; F1 was
-# checked too when they were taken, and left out to keep the suite short)
+# Whole seeded runs of GA and IGA (30-D F4; F1 was checked too when they were pinned, and left
+# out to keep the suite short). Bit for bit where that holds, on one machine: the run with the
+# rewritten elitism against the same run traced with the old one, in this process. Against the
+# code before the rewrite, to rounding: its runs were pinned as sha256 digests on one machine,
+# and XLA's CPU code follows the host's instruction set (a digest fails on a CPU without FMA),
+# so they are pinned here by the run sums of those same runs (taken where the digests held;
+# tests/helpers.py, PINNED_RTOL: 2e-5 relative in float32, 1e-12 in float64).
 _PINNED = {
-    ("ga", "F4", "float32"): "ba3ac65ba8b0e5ed", ("ga", "F4", "float64"): "332e8a85abebcdb4",
-    ("iga", "F4", "float32"): "0fcb4f29cc8e8c19", ("iga", "F4", "float64"): "719a1e32e142aa0b",
+    ("ga", "F4", "float32"): [1022.3348388671875, 15040.974182128906, 32414.541595458984,
+                              15448.691023600699],
+    ("ga", "F4", "float64"): [1033.6292016880598, 15090.38725360695, 33637.01470459908,
+                              17700.800441175863],
+    ("iga", "F4", "float32"): [1131.1270446777344, 15876.018249511719, 35188.615234375,
+                               15518.456749513625],
+    ("iga", "F4", "float64"): [1121.023664551086, 15880.49299876486, 35352.13299991327,
+                               18675.575878996755],
 }
 
 
 @pytest.mark.parametrize("name,fn,dtype", sorted(_PINNED))
-def test_pinned_runs_are_bit_identical_to_before(name, fn, dtype):
-    assert before.run_digest(name, fn, dtype) == _PINNED[name, fn, dtype]
+def test_pinned_runs_equal_the_code_before_to_rounding(name, fn, dtype):
+    assert_pinned_run(*before.seeded_run(name, fn, dtype), _PINNED[name, fn, dtype], dtype)
+
+
+def _traced_run(name, dtype):
+    """The pinned run's (state, trace) and jaxpr, traced now (so that a swapped module
+    attribute is what it runs) and compiled at run_trials' level for it ("fast")."""
+    spec = algorithms.get(name)
+    opt = spec.make(30, 12)
+    with jax.enable_x64(True):
+        problem, params = core.prepare(opt, jiwoa.problems.get("F4"), spec.params(), dtype)
+        keys = trial_keys(11, 3)
+
+        def run(k):
+            return core.run_batch(opt, k, problem, params)
+
+        options = {"xla_backend_optimization_level": compilation.FAST_LEVEL}
+        out = jax.jit(run, compiler_options=options)(keys)
+        return jax.tree_util.tree_map(np.asarray, out), str(jax.make_jaxpr(run)(keys))
+
+
+@pytest.mark.parametrize("name", ["ga", "iga"])
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_whole_runs_are_bit_identical_to_the_old_elitism(monkeypatch, name, dtype):
+    new, new_jaxpr = _traced_run(name, dtype)
+    monkeypatch.setattr(genetic, "elitism", before.elitism)
+    old, old_jaxpr = _traced_run(name, dtype)
+    assert old_jaxpr != new_jaxpr   # the old elitism is what the second run traced
+    for o, n in zip(jax.tree_util.tree_leaves(old), jax.tree_util.tree_leaves(new)):
+        assert o.dtype == n.dtype
+        np.testing.assert_array_equal(o, n)

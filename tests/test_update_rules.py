@@ -1,7 +1,5 @@
 """The whale update against a NumPy transcription of the equations, with injected numbers."""
 
-import hashlib
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +11,7 @@ from jax.extend.random import threefry_2x32
 import jiwoa
 from jiwoa.ops import random as jrandom
 from jiwoa.ops import whale
+from tests.helpers import assert_pinned_run
 from tests.reference import whale_np
 
 N, D = 8, 5
@@ -310,23 +309,34 @@ def test_whale_specs_accept_the_readings(name):
             spec.make(N, 5, init="tent")
 
 
-# sha256 (first 16 hex digits) of final positions + curves, float64, 3 trials x 15 steps, N = 8,
-# seed 7, computed with the code before the ``coefficients`` and ``spiral`` fields existed:
-# the defaults ("scalar", "paper") must stay draw for draw identical.
-_PINNED = {("woa", "F1"): "74a82fc32d793dc5", ("woa", "F8"): "9be29138c3b5902a",
-           ("iwoa", "F1"): "af257b93b9bcbc2a", ("iwoa", "F8"): "48891340d014a9ea"}
+# Runs of 3 trials x 15 steps, N = 8, seed 7, float64, with the code before the
+# ``coefficients`` and ``spiral`` fields existed: the defaults ("scalar", "paper") must stay
+# draw for draw the same. They were pinned as sha256 digests of the final positions and curves
+# on one machine; XLA's CPU code follows the host's instruction set (a digest fails on a CPU
+# without FMA), so the same runs are pinned by their sums (taken where the digests held) to
+# rounding (tests/helpers.py, PINNED_RTOL), and the default and the explicit reading are
+# compared bit for bit with each other, in this process.
+_PINNED = {
+    ("woa", "F1"): [15591.441333912286, 1427453.5521209845, 164927.54649741252,
+                    164927.54649741255],
+    ("woa", "F8"): [-10.020084205566542, 153.47986135887803, 72.34559358726126,
+                    34.068444092985445],
+    ("iwoa", "F1"): [8143.31238002174, 961918.376812635, 65472.87149283639, 65472.87149283639],
+    ("iwoa", "F8"): [-9.829339110391654, 154.35712498339927, 78.4506716175413, 27.57347132844788],
+}
 
 
 @pytest.mark.parametrize("name,fn", sorted(_PINNED))
-def test_scalar_reading_is_bit_identical_to_before(name, fn):
+def test_scalar_reading_is_the_code_before(name, fn):
     spec = jiwoa.algorithms.get(name)
     with jax.enable_x64(True):
-        for opt in (spec.make(8, 15), spec.make(8, 15, coefficients="scalar", spiral="paper")):
-            s, tr = jiwoa.run_trials(opt, 7, jiwoa.problems.get(fn), num_trials=3,
-                                     dtype="float64")
-            digest = hashlib.sha256(np.asarray(s.positions, np.float64).tobytes()
-                                    + np.asarray(tr.curve, np.float64).tobytes()).hexdigest()
-            assert digest[:16] == _PINNED[name, fn]
+        default, explicit = [jiwoa.run_trials(opt, 7, jiwoa.problems.get(fn), num_trials=3,
+                                              dtype="float64")
+                             for opt in (spec.make(8, 15),
+                                         spec.make(8, 15, coefficients="scalar", spiral="paper"))]
+    for a, b in zip(jax.tree_util.tree_leaves(default), jax.tree_util.tree_leaves(explicit)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert_pinned_run(*default, _PINNED[name, fn], "float64")
 
 
 @pytest.mark.parametrize("name", ["woa", "iwoa"])

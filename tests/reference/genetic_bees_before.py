@@ -1,19 +1,16 @@
-"""GA elitism as it was before it was rewritten for speed, and a digest of seeded runs.
+"""GA elitism as it was before it was rewritten for speed, and the seeded runs pinned in tests.
 
 JAX code, kept verbatim, so that the tests can compare the rewritten
-``jiwoa.ops.genetic.elitism`` with it bit for bit and ``benchmarks/ga_abc_steps.py`` can time
-the old and the new step in one process (it swaps this in while tracing the old step). The
-bee colony's pieces were rewritten too, but no rewrite kept the bits (the benchmark's
-docstring), so ``jiwoa.ops.bees`` is unchanged and has no copy here. :func:`run_digest`
-fingerprints a whole seeded run, for the digests of GA, IGA, ABC and IABC runs pinned in the
-tests (taken with the code before the rewrite).
+``jiwoa.ops.genetic.elitism`` with it bit for bit (in one process: the same machine) and
+``benchmarks/ga_abc_steps.py`` can time the old and the new step in one process (it swaps this
+in while tracing the old step). The bee colony's pieces were rewritten too, but no rewrite kept
+the bits (the benchmark's docstring), so ``jiwoa.ops.bees`` is unchanged and has no copy here.
+:func:`seeded_run` is the seeded run of GA, IGA, ABC and IABC whose sums the tests pin (taken
+with the code before the rewrite; ``tests/helpers.py``, ``run_sums``).
 """
-
-import hashlib
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 import jiwoa
 from jiwoa.ops.genetic import _smallest  # unchanged by the rewrite
@@ -49,16 +46,11 @@ def elitism(parents: jax.Array, parent_fitness: jax.Array, children: jax.Array,
     return positions, fitness
 
 
-def run_digest(name, fn, dtype, params=None):
-    """sha256 (first 16 hex digits) of every leaf of (state, trace) of a seeded run.
-
-    N = 30 on the 30-D functions, 12 steps, 3 trials, seed 11, x64 enabled (also for float32
-    runs, as when the digests were taken); ``params``: keyword arguments of the Params.
-    """
+def seeded_run(name, fn, dtype, params=None):
+    """``(state, trace)`` of a seeded run: N = 30 on the 30-D functions, 12 steps, 3 trials,
+    seed 11, x64 enabled (also for float32 runs, as when the pinned values were taken);
+    ``params``: keyword arguments of the Params."""
     spec = jiwoa.algorithms.get(name)
     with jax.enable_x64(True):
-        state, trace = jiwoa.run_trials(spec.make(30, 12), 11, jiwoa.problems.get(fn),
-                                        spec.params(**(params or {})), num_trials=3,
-                                        dtype=dtype)
-        leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves((state, trace))]
-    return hashlib.sha256(b"".join(x.tobytes() for x in leaves)).hexdigest()[:16]
+        return jiwoa.run_trials(spec.make(30, 12), 11, jiwoa.problems.get(fn),
+                                spec.params(**(params or {})), num_trials=3, dtype=dtype)
