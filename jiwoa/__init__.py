@@ -18,7 +18,7 @@ The public API, re-exported::
 reach through this package) answers ``--help`` without importing jax. The first of the
 functions and classes above to be used loads all of them, as an eager ``import jiwoa`` did; a
 module name (``jiwoa.problems``, and any other submodule such as ``jiwoa.core``) loads that
-module. ``from jiwoa import minimize`` works as before. This is one of the package's two
+module. ``from jiwoa import minimize`` works as before. This is one of the package's three
 declared deferred imports (``tests/test_house.py``, ``DEFERRED_IMPORTS``).
 """
 
