@@ -20,7 +20,8 @@ SCRIPT = textwrap.dedent("""
     import jiwoa
     from jiwoa import algorithms, core, problems, sharding
     from jiwoa.keys import sharded_trial_keys
-    from jiwoa.experiments.study import Arm, run_arm, sweep_param
+    from jiwoa.experiments.study import Arm, run_arm
+    from jiwoa.experiments.sweeps import sweep_param
     from jiwoa.uav import planning
     from jiwoa.uav.scene import parse_scene
 

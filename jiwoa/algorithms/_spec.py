@@ -101,6 +101,10 @@ class AlgorithmSpec:
         one sentence for the report's "how each algorithm was tuned" section.
       tuned: the params whose defaults were chosen by measurements on jiwoa's own test
         functions (F1-F9), each with how; empty when every default is the literature's.
+      family, shared: where several algorithms (or configs of one) can run as ONE compiled
+        program with their differences as data: ``shared(config, params) -> (config,
+        params)`` gives that program's config and params, and the program's Optimizer is
+        named ``family`` (:meth:`shared_form`; WOA and IWOA: the whale family).
     """
 
     name: str
@@ -116,6 +120,8 @@ class AlgorithmSpec:
     description: str = ""
     defaults: str = ""
     tuned: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    family: str = ""
+    shared: Callable | None = None
 
     def __post_init__(self):
         for what, names in (("ranges", self.ranges), ("tuned", self.tuned)):
@@ -155,6 +161,19 @@ class AlgorithmSpec:
                                **{**config, **self.fixed})
         return Optimizer(name=self.name, config=cfg, init_fn=self.init, step_fn=self.step,
                          default_params=self.params_type(), check_params_fn=self.check_params)
+
+    def shared_form(self, optimizer: Optimizer, params: Any) -> tuple[Optimizer, Any]:
+        """``(optimizer, params)`` of the program that serves every variant of this
+        algorithm's family (``shared``), the same numbers for this variant; unchanged where
+        the algorithm has no shared form. ``params`` must already be validated (and cast):
+        the shared Optimizer checks nothing."""
+        if self.shared is None:
+            return optimizer, params
+        config, shared = self.shared(optimizer.config, params)
+        if config == optimizer.config:
+            return optimizer, params
+        return Optimizer(name=self.family, config=config, init_fn=self.init, step_fn=self.step,
+                         default_params=None, check_params_fn=None), shared
 
     def params(self, **values: Any):
         """Params with ``values`` replacing the defaults (validated)."""

@@ -21,7 +21,7 @@ documented in ``jiwoa.ops.whale.WhaleConfig``.
 
 from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops.whale import (CONFIG_CHOICES, WhaleConfig, WhaleInfo, WhaleParams, WhaleState,
-                             whale_init, whale_step)
+                             shared_form, whale_init, whale_step)
 
 __all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC", "make"]
 
@@ -39,6 +39,8 @@ SPEC = AlgorithmSpec(
     params_type=WhaleParams,
     init=init,
     step=step,
+    family="whale",
+    shared=shared_form,
     choices=CONFIG_CHOICES,
     ranges={"b": Range(), "p_alpha": Range(0.0, 1.0)},
     description="improved whale optimisation algorithm (section 3)",

@@ -15,7 +15,7 @@ l = (a2 - 1) r + 1, a2 from -1 to -2 over the run).
 
 from jiwoa.algorithms._spec import AlgorithmSpec, Range
 from jiwoa.ops.whale import (CONFIG_CHOICES, WhaleConfig, WhaleInfo, WhaleParams, WhaleState,
-                             whale_init, whale_step)
+                             shared_form, whale_init, whale_step)
 
 __all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "SPEC", "make"]
 
@@ -33,6 +33,8 @@ SPEC = AlgorithmSpec(
     params_type=WhaleParams,
     init=init,
     step=step,
+    family="whale",
+    shared=shared_form,
     # the four IWOA switches are pinned; the reading of A and C and of l stay free
     choices={k: CONFIG_CHOICES[k] for k in ("diagnostics", "coefficients", "spiral")},
     fixed={"init": "uniform", "coefficient": "random", "convergence": "linear", "weight": "fixed"},

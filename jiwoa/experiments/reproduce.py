@@ -34,7 +34,8 @@ from jiwoa.experiments.bench import prefetch_experiment, run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
 from jiwoa.experiments.plan import count_steps as plan_steps
 from jiwoa.experiments.plan import load_plan, run_plan
-from jiwoa.experiments.study import Arm, sweep_params
+from jiwoa.experiments.study import Arm
+from jiwoa.experiments.sweeps import sweep_params
 
 __all__ = ["Settings", "reproduce", "CONFIG_DIR", "EXPERIMENTS"]
 

@@ -19,8 +19,9 @@ from jiwoa import (algorithms, analysis, compilation, core, pipeline, problems, 
                    stopping)
 from jiwoa.keys import sharded_trial_keys
 
-__all__ = ["Arm", "ArmJob", "Cell", "arm_job", "family_calls", "run_cell", "run_arm", "run_group", "run_study", "sweep_param",
-           "sweep_params", "arm_level"]
+__all__ = ["Arm", "ArmJob", "Cell", "arm_job", "family_calls", "family_stacks", "map_slots",
+           "validated_params", "run_cell", "run_arm", "run_group", "run_study", "arm_level",
+           "arm_work"]
 
 # a floor for log-scale error curves: errors below it (or exactly 0) are drawn at it
 ERROR_FLOOR = 1e-300
@@ -150,21 +151,21 @@ def family_calls(names) -> list[tuple[tuple[str, ...], ...]]:
                   for d, v in by_dim.items()) for c in range(count)]
 
 
-def _family_stacks(call, dtype) -> tuple:
+def family_stacks(call, dtype) -> tuple:
     """One call's stacks (one per family dimension, padded to its slots), in the run dtype."""
     dt = core.resolve_dtype(dtype)
     return tuple(problems.stack(chunk, problems.family_slots(d), num_dims=d).with_dtype(dt)
                  for d, chunk in zip(problems.family_dims(), call))
 
 
-def _validated(optimizer, names, params, dtype):
+def validated_params(optimizer, names, params, dtype):
     """Every problem validated (before anything compiles); the params in the run dtype."""
     for name in names:
         core.prepare(optimizer, problems.get(name), params, dtype)
     return core.prepare(optimizer, problems.get(names[0]), params, dtype)[1]
 
 
-def _map_slots(run, stack):
+def map_slots(run, stack):
     """``run`` on every slot of a family stack, one slot after the other (``lax.map``: inside
     an iteration the slot is a scalar, so the family's ``lax.switch`` evaluates one function,
     where under ``vmap`` it would evaluate all of them); a padding slot (``active`` False)
@@ -176,17 +177,6 @@ def _map_slots(run, stack):
                                 lambda s: jnp.zeros(s.shape, s.dtype), shapes), p)
 
     return jax.lax.map(one, stack)
-
-
-def _sweep_values(optimizer, params, param: str, values) -> np.ndarray:
-    """The swept values as float64, each checked by the algorithm before anything compiles."""
-    if param not in params._fields:
-        raise ValueError(f"unknown parameter {param!r}; accepted: {', '.join(params._fields)}")
-    values = np.asarray(list(values), dtype=np.float64)
-    for v in values:
-        if optimizer.check_params_fn is not None:
-            optimizer.check_params_fn(params._replace(**{param: float(v)}))
-    return values
 
 
 def arm_work(optimizer, problem_names, num_trials: int, dtype: Any = None) -> float:
@@ -206,9 +196,9 @@ def arm_level(arm: Arm, problem_names, *, num_trials: int, num_steps: int, popul
 
 
 def _run_problems(optimizer, keys, stacks, params):
-    """Every slot of every family stack x every trial in ONE program (:func:`_map_slots`;
+    """Every slot of every family stack x every trial in ONE program (:func:`map_slots`;
     the trials of a slot are one vmapped batch)."""
-    return tuple(_map_slots(lambda p: core.run_batch(optimizer, keys, p, params), stack)
+    return tuple(map_slots(lambda p: core.run_batch(optimizer, keys, p, params), stack)
                  for stack in stacks)
 
 
@@ -293,13 +283,14 @@ def arm_job(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
     compilation.check_mode(compile)
     names = tuple(problem_names)
     optimizer, params = arm.build(population_size, num_steps)
-    params = _validated(optimizer, names, params, dtype)
+    params = validated_params(optimizer, names, params, dtype)
     calls = family_calls(names)
     keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     level = compilation.choose_level(compile, "population",
                                      arm_work(optimizer, names, keys.shape[0], dtype))
     dt = core.resolve_dtype(dtype)
-    stacks = [_family_stacks(call, dt) for call in calls]
+    stacks = [family_stacks(call, dt) for call in calls]
+    per_step = None
     if stop is not None and stop.any:
         if stop.max_time is not None:
             raise ValueError("max_time is not accepted in a study: its numbers would depend on "
@@ -307,6 +298,9 @@ def arm_job(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
         first, _ = core.prepare(optimizer, problems.get(names[0]), params, dtype)
         initial, per_step = stopping.evals_per_step(optimizer, first, params)
         stopping.check_budget(stop, initial, optimizer.name)
+    # the program of the algorithm's family (WOA and IWOA: one program, variants as data)
+    optimizer, params = algorithms.get(arm.algorithm).shared_form(optimizer, params)
+    if per_step is not None:
         args = [(keys, st, params, tuple(_rule_values(stop, chunk, problems.family_slots(d), dt)
                                          for d, chunk in zip(problems.family_dims(), call)))
                 for call, st in zip(calls, stacks)]
@@ -405,79 +399,3 @@ def run_study(arms: Iterable[Arm], problem_names: Iterable[str], *, num_trials: 
                                               population_size=population_size, seed=seed,
                                               dtype=dtype, compile=compile)
     return out
-
-
-def sweep_param(arm: Arm, problem_name: str, param: str, values: Iterable[float], *,
-                num_trials: int, num_steps: int, population_size: int, seed: int = 0,
-                dtype: Any = None, compile: str = "auto") -> np.ndarray:
-    """Final best values for each value of one Param, as ONE compiled call (vmap over the Param).
-
-    Returns ``[len(values), num_trials]``; every value sees the same trial keys. ``compile``:
-    "auto", "fast" or "full" (:mod:`jiwoa.compilation`).
-    """
-    compilation.check_mode(compile)
-    optimizer, params = arm.build(population_size, num_steps)
-    values = _sweep_values(optimizer, params, param, values)
-    problem = problems.get(problem_name)
-    keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
-    prepared, params = core.prepare(optimizer, problem, params, dtype)
-    grid = jax.device_put(np.asarray(values, prepared.dtype))
-    level = compilation.choose_level(
-        compile, "population", len(values) * core.batch_work(optimizer, prepared, keys.shape[0]))
-    out = sweep_program(level, optimizer, param, keys, prepared, params, grid)
-    return np.asarray(sharding.take(out, num_trials, axis=1), dtype=np.float64)
-
-
-def _sweep_batch(optimizer, param: str, keys, problem, params, grid):
-    """Final best values ``[len(grid), num_trials]`` with Param ``param`` set to each grid value."""
-
-    def one(value):
-        state, _ = core.run_batch(optimizer, keys, problem, params._replace(**{param: value}))
-        return state.best_fitness
-
-    return jax.vmap(one)(grid)
-
-
-sweep_program = compilation.Program(_sweep_batch, static_argnums=(0, 1), name="sweep_param")
-
-
-def _sweep_problems(optimizer, param: str, keys, stacks, params, grid):
-    """:func:`_sweep_batch` of every slot of every family stack in ONE program (the slots run
-    one after the other, as in :func:`_run_problems`)."""
-    return tuple(_map_slots(lambda p: _sweep_batch(optimizer, param, keys, p, params, grid),
-                            stack) for stack in stacks)
-
-
-sweep_problems_program = compilation.Program(_sweep_problems, static_argnums=(0, 1),
-                                             name="sweep_params")
-
-
-def sweep_params(arm: Arm, problem_names, param: str, values: Iterable[float], *,
-                 num_trials: int, num_steps: int, population_size: int, seed: int = 0,
-                 dtype: Any = None, compile: str = "auto") -> dict[str, np.ndarray]:
-    """:func:`sweep_param` on several problems in ONE compiled program (the family layout of
-    :func:`run_arm`; one program compiles much faster than one per problem):
-    ``{name: [len(values), num_trials]}``, the same numbers as :func:`sweep_param` problem by
-    problem (to float rounding)."""
-    compilation.check_mode(compile)
-    names = tuple(problem_names)
-    optimizer, params = arm.build(population_size, num_steps)
-    values = _sweep_values(optimizer, params, param, values)
-    params = _validated(optimizer, names, params, dtype)
-    dt = core.resolve_dtype(dtype)
-    keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
-    grid = jax.device_put(np.asarray(values, dt))
-    level = compilation.choose_level(
-        compile, "population", len(values) * arm_work(optimizer, names, keys.shape[0], dt))
-    calls = family_calls(names)
-    stacks = [_family_stacks(call, dt) for call in calls]
-    compiled, _ = sweep_problems_program.compile(level, optimizer, param, keys, stacks[0],
-                                                 params, grid, label=f"{param} sweep")
-    result = {}
-    for call, st in zip(calls, stacks):
-        outs = compiled(keys, st, params, grid)
-        for chunk, out in zip(call, outs):
-            out = np.asarray(sharding.take(out, num_trials, axis=2), dtype=np.float64)
-            for g, name in enumerate(chunk):
-                result[name] = out[g]
-    return result

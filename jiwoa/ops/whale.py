@@ -9,15 +9,16 @@ a :class:`WhaleConfig`, so WOA is IWOA with every change switched off.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jiwoa import chaos, schedules
 from jiwoa.ops import population as pop_ops
-from jiwoa.ops.random import (bit, index_from_bits, low_bits, materialize, threefry_words,
-                              uniform_from_bits)
+from jiwoa.ops.random import materialize, uniform_from_bits
+from jiwoa.ops.whale_draws import WhaleDraws, draw_whales, draw_whales_data
 
 __all__ = [
     "WhaleConfig",
@@ -31,12 +32,11 @@ __all__ = [
     "spiral_l",
     "whale_init",
     "whale_step",
+    "DATA",
+    "VARIANT_FIELDS",
+    "WhaleDataParams",
+    "shared_form",
 ]
-
-# Populations up to this size take the X_rand index from 17 spare bits of the two words a WOA
-# whale draws (relative selection bias <= 256 / 2**17 = 0.2%); larger ones draw a third word.
-_SHARED_INDEX_MAX_POPULATION = 256
-
 
 class WhaleConfig(NamedTuple):
     """Static settings of the whale family (hashable; changing one recompiles).
@@ -129,6 +129,57 @@ class WhaleParams(NamedTuple):
     p_alpha: float = 0.7
 
 
+# ---------------------------------------------------------------------------------------------
+# The whale variants as data: one program for WOA, IWOA and every ablation of Table 4.1
+
+DATA = "data"  # a config value: read this switch from WhaleDataParams (see shared_form)
+VARIANT_FIELDS = ("init", "coefficient", "convergence", "weight", "spiral")
+SHARED_FIELDS = ("init", "coefficient", "weight")   # made data by shared_form
+
+
+class WhaleDataParams(NamedTuple):
+    """:class:`WhaleParams` plus the switches of :data:`VARIANT_FIELDS` as int32 codes (the
+    index of the value in ``CONFIG_CHOICES[field]``), for a config whose switches are
+    :data:`DATA` (:func:`shared_form`)."""
+
+    b: Any
+    p_alpha: Any
+    init: Any
+    coefficient: Any
+    convergence: Any
+    weight: Any
+    spiral: Any
+
+
+def shared_form(config: WhaleConfig, params: WhaleParams):
+    """``(config, params)`` of the program that serves every whale variant of these shapes.
+
+    The whale variants differ in numbers that can be chosen at run time: the switches of
+    :data:`SHARED_FIELDS` (init, C, inertia weight) become data (:class:`WhaleDataParams`
+    codes), so every variant of the scalar reading (``coefficients="scalar"``) with the same
+    convergence factor and spiral reading is ONE compiled program: Table 4.1's three inertia
+    weights, and IWOA with uniform init or random C. It draws what the union of the variants
+    needs (WOA's r2, the extra row of IWOA's alpha draws) from the same counter-based hash, so
+    a variant's words are those of its static config (the first N hashes of N + 1 are the N
+    hashes of N); the schedules are scalars per step, computed for every side and selected;
+    the initial population is a ``lax.cond`` on an unbatched code (one branch runs); with the
+    fixed weight the update is computed without the factor gamma = 1, as the static program
+    computes it. Every variant's seeded numbers are then its static config's, bit for bit
+    (tested: XLA's fused multiply-add contraction follows the expression, so this is checked,
+    not assumed). Two switches stay static because as data they changed the last bit: the
+    spiral reading (WOA: 1-ulp differences from step 33 on F8, then growing along the chaotic
+    run) and the convergence factor (linear a with a non-unit weight), so WOA and IWOA keep a
+    program each. The vector reading keeps its static program too (its draw layout depends on
+    the variant). ``(config, params)`` are returned unchanged where the form does not apply.
+    """
+    if config.coefficients != "scalar" or any(getattr(config, f) == DATA
+                                              for f in VARIANT_FIELDS):  # already shared
+        return config, params
+    codes = {f: np.int32(CONFIG_CHOICES[f].index(getattr(config, f))) for f in VARIANT_FIELDS}
+    return (config._replace(**{f: DATA for f in SHARED_FIELDS}),
+            WhaleDataParams(b=params.b, p_alpha=params.p_alpha, **codes))
+
+
 class WhaleState(NamedTuple):
     positions: jax.Array  # [N, D]
     fitness: jax.Array  # [N], NaN mapped to +inf
@@ -158,84 +209,8 @@ class WhaleBestInfo(NamedTuple):
     gamma: jax.Array
 
 
-class WhaleDraws(NamedTuple):
-    """The random numbers of one step, one entry per whale (r1, r2: [N, D] when drawn per
-    dimension, ``coefficients="vector"``)."""
-
-    r1: jax.Array  # U(0,1) for A = 2 a r1 - a (used by non-spiral whales)
-    r2: jax.Array | None  # U(0,1) for C = 2 r2 (WOA only)
-    l: jax.Array  # U(-1,1) for the spiral (used by spiral whales); l = 2 u - 1
-    spiral: jax.Array  # bool: p >= 0.5, probability 1/2
-    rand_index: jax.Array  # int32 in [0, N): X_rand for search moves
-
-
-def draw_whales(key: jax.Array, population_size: int, dtype, with_r2: bool,
-                extra: bool = False,
-                num_dims: int | None = None) -> tuple[WhaleDraws, jax.Array | None]:
-    """All per-whale random numbers of a step from 2 threefry words per whale (one hash).
-
-    The words come from :func:`jiwoa.ops.random.threefry_words` (both halves of one
-    Threefry-2x32 hash per whale).
-
-    Bit layout of word 0: the top 23 bits give r1 for a non-spiral whale and l = 2u - 1 for a
-    spiral whale (a whale uses one or the other, never both, so sharing the bits keeps every
-    used number uniform and independent); bit 8 is the coin p >= 0.5; bits 0-7 are spare.
-    Word 1: with ``with_r2`` (WOA) the top 23 bits give r2 and bits 0-8 together with word 0's
-    bits 0-7 form a 17-bit field for the X_rand index; without (IWOA has no random C) all 32
-    bits give the index. WOA populations over 256 whales draw a third word for the index.
-
-    With ``extra`` one more row of words is drawn in the same call and returned as the second
-    result (IWOA's per-step draws u and n of section 3.3); otherwise the second result is None.
-
-    With ``num_dims`` (the vector reading, ``coefficients="vector"``) r1 and r2 are [N, D]:
-    the per-whale words are laid out as without ``with_r2`` (word 0: l and the coin, word 1:
-    the 32-bit X_rand index), the extra row follows, and then ceil(N D / 2) more hashes
-    (N D with r2) give one word per coefficient: words 0 .. N D - 1 of the concatenated
-    halves are r1 in row-major [N, D] order, the next N D are r2. One threefry call as before.
-    """
-    if num_dims is not None:
-        return _draw_whales_vector(key, population_size, num_dims, dtype, with_r2, extra)
-    third = with_r2 and population_size > _SHARED_INDEX_MAX_POPULATION
-    num_pairs = population_size + int(extra) + (population_size if third else 0)
-    first, second = threefry_words(key, num_pairs)
-    w0, w1 = first[:population_size], second[:population_size]
-    extra_words = (jnp.stack([first[population_size], second[population_size]])
-                   if extra else None)
-    u0 = uniform_from_bits(w0, dtype)
-    spiral = bit(w0, 8)
-    if with_r2:
-        r2 = uniform_from_bits(w1, dtype)
-        if third:
-            rand_index = index_from_bits(first[-population_size:], 32, population_size)
-        else:
-            field = (low_bits(w1, 9) << jnp.uint32(8)) | low_bits(w0, 8)
-            rand_index = index_from_bits(field, 17, population_size)
-    else:
-        r2 = None
-        rand_index = index_from_bits(w1, 32, population_size)
-    draws = WhaleDraws(r1=u0, r2=r2, l=2.0 * u0 - 1.0, spiral=spiral, rand_index=rand_index)
-    return draws, extra_words
-
-
-def _draw_whales_vector(key, population_size, num_dims, dtype, with_r2, extra):
-    """``draw_whales`` with per-dimension r1 (and r2): the layout of its docstring."""
-    n = population_size
-    per_coefficient = n * num_dims
-    num_coefficients = per_coefficient * (2 if with_r2 else 1)
-    head = n + int(extra)
-    first, second = threefry_words(key, head + -(-num_coefficients // 2))
-    w0, w1 = first[:n], second[:n]
-    extra_words = jnp.stack([first[n], second[n]]) if extra else None
-    words = jnp.concatenate([first[head:], second[head:]])
-    r1 = uniform_from_bits(words[:per_coefficient], dtype).reshape(n, num_dims)
-    r2 = (uniform_from_bits(words[per_coefficient:2 * per_coefficient], dtype)
-          .reshape(n, num_dims) if with_r2 else None)
-    draws = WhaleDraws(r1=r1, r2=r2, l=2.0 * uniform_from_bits(w0, dtype) - 1.0,
-                       spiral=bit(w0, 8), rand_index=index_from_bits(w1, 32, n))
-    return draws, extra_words
-
-
-def whale_move(positions, best_position, rand_index, A, C, l, spiral, gamma, b):
+def whale_move(positions, best_position, rand_index, A, C, l, spiral, gamma, b,
+               unit_gamma=None):
     """The synchronous whale update (sections 2.1-2.3; with gamma, section 3.4).
 
     For whale i with scalars A_i, C_i, l_i and coin p_i (``spiral`` = p_i >= 0.5)::
@@ -258,6 +233,11 @@ def whale_move(positions, best_position, rand_index, A, C, l, spiral, gamma, b):
       positions: [N, D]; best_position: [D]; rand_index: int [N];
       A, C, l: [N] (C may be a scalar); or A [N, D] with C [N, D] or a scalar;
       spiral: bool [N]; gamma, b: scalars.
+      unit_gamma: None, or (the variants as data, :func:`shared_form`) a traced bool saying
+        that gamma is the fixed weight 1: ``k`` is then computed without the factor, as a
+        static fixed-weight config's program computes it (where gamma = 1 folds away), so
+        that the compiler's contraction of the update into fused multiply-adds, and with
+        it the last bit, is the same as there.
     Returns:
       new positions [N, D] (unclipped).
     """
@@ -270,6 +250,9 @@ def whale_move(positions, best_position, rand_index, A, C, l, spiral, gamma, b):
     target_index = jnp.where(use_best, num_whales, rand_index)
     C = jnp.broadcast_to(C, A.shape)
     k = jnp.where(spiral, gamma * jnp.exp(b * l) * jnp.cos(2.0 * jnp.pi * l), -gamma * A)
+    if unit_gamma is not None:
+        k = jnp.where(unit_gamma, jnp.where(spiral, jnp.exp(b * l) * jnp.cos(2.0 * jnp.pi * l),
+                                            -A), k)
     c = jnp.where(spiral, jnp.ones_like(C), C)
     # per-whale numbers computed once, not once per coordinate (ops/random.py: materialize)
     target_index, k, c = materialize((target_index, k, c))
@@ -298,11 +281,19 @@ def spiral_l(u, t, T, dtype):
 def whale_init(config: WhaleConfig, key, problem, params) -> WhaleState:
     """Initial population (uniform, or Tent chaotic for IWOA, section 3.1) and its best."""
     lower, upper = problem.lower, problem.upper
-    if config.init == "tent":
+
+    def tent(key):
         unit = chaos.tent(key, (config.population_size, problem.num_dims), lower.dtype)
-        positions = pop_ops.scale_to_box(unit, lower, upper)  # section 3.1: map to the box
+        return pop_ops.scale_to_box(unit, lower, upper)  # section 3.1: map to the box
+
+    def uniform(key):
+        return pop_ops.uniform_population(key, config.population_size, lower, upper)
+
+    if config.init == DATA:   # shared_form: the code is unbatched, one branch runs
+        positions = jax.lax.cond(params.init == CONFIG_CHOICES["init"].index("tent"), tent,
+                                 uniform, key)
     else:
-        positions = pop_ops.uniform_population(key, config.population_size, lower, upper)
+        positions = tent(key) if config.init == "tent" else uniform(key)
     fitness = problem.evaluate(positions)
     i = jnp.argmin(fitness)
     return WhaleState(
@@ -315,37 +306,59 @@ def whale_init(config: WhaleConfig, key, problem, params) -> WhaleState:
     )
 
 
+def _numbers(config: WhaleConfig, key, t, T, N, dtype, params, num_dims):
+    """A step's draws and ``(a, C, gamma, l)``. A switch of the config that is :data:`DATA`
+    (:func:`shared_form`) is read from ``params``: both sides are computed (scalars per step,
+    or [N] words that the union of the variants draws anyway) and its code selects, so each
+    variant gets the numbers of its static config."""
+    def chosen(field, value):  # a Python bool for a static switch, a traced one for data
+        if getattr(config, field) == DATA:
+            return getattr(params, field) == CONFIG_CHOICES[field].index(value)
+        return getattr(config, field) == value
+
+    def pick(flag, yes, no):
+        return (yes() if flag else no()) if isinstance(flag, bool) else jnp.where(flag, yes(),
+                                                                                  no())
+
+    random_c, cosine = chosen("coefficient", "random"), chosen("convergence", "cosine")
+    if isinstance(random_c, bool) and isinstance(cosine, bool):
+        draws, extra_words = draw_whales(key, N, dtype, with_r2=random_c, extra=cosine,
+                                         num_dims=num_dims)
+    else:
+        draws, extra_words = draw_whales_data(key, N, dtype, random_c)
+    a = pick(cosine,   # section 3.3: one (u, n) pair per step, from the extra row of words
+             lambda: schedules.iwoa_alpha(t, T, *uniform_from_bits(extra_words, dtype),
+                                          params.p_alpha).astype(dtype),
+             lambda: schedules.woa_a(t, T).astype(dtype))  # section 2.1
+    C = pick(random_c, lambda: 2.0 * draws.r2,  # section 2.1: C = 2 r
+             lambda: schedules.iwoa_c(t, T).astype(dtype))  # section 3.2
+    if config.weight == DATA:
+        weights = [schedules.gamma(w, t, T).astype(dtype) for w in schedules.WEIGHT_STRATEGIES]
+        gamma = jnp.select([params.weight == i for i in range(len(weights))], weights)
+    else:
+        gamma = schedules.gamma(config.weight, t, T).astype(dtype)  # section 3.4
+    # Mirjalili's l: u recovered exactly (l = 2u - 1, u a multiple of 2**-23, ops/random.py);
+    # the paper's: section 2.3, l ~ U(-1, 1)
+    l = pick(chosen("spiral", "mirjalili"), lambda: spiral_l(0.5 * (draws.l + 1.0), t, T, dtype),
+             lambda: draws.l)
+    return draws, a, C, gamma, l
+
+
 def whale_step(config: WhaleConfig, key, state: WhaleState, problem, params):
     """One synchronous step of every whale; returns ``(state, WhaleInfo)``."""
     N, T = config.population_size, config.num_steps
     t = state.iteration
     dtype = state.positions.dtype
     lower, upper = problem.lower, problem.upper
-    cosine = config.convergence == "cosine"
     vector = config.coefficients == "vector"
-    draws, extra_words = draw_whales(key, N, dtype, with_r2=config.coefficient == "random",
-                                     extra=cosine,
-                                     num_dims=problem.num_dims if vector else None)
-    if cosine:
-        # section 3.3: one (u, n) pair per step, from the extra row of words
-        u, n = uniform_from_bits(extra_words, dtype)
-        a = schedules.iwoa_alpha(t, T, u, n, params.p_alpha).astype(dtype)
-    else:
-        a = schedules.woa_a(t, T).astype(dtype)  # section 2.1
+    draws, a, C, gamma, l = _numbers(config, key, t, T, N, dtype, params,
+                                     problem.num_dims if vector else None)
     A = 2.0 * a * draws.r1 - a  # section 2.1: A = 2 a r - a
-    if config.coefficient == "random":
-        C = 2.0 * draws.r2  # section 2.1: C = 2 r
-    else:
-        C = schedules.iwoa_c(t, T).astype(dtype)  # section 3.2
-    gamma = schedules.gamma(config.weight, t, T).astype(dtype)  # section 3.4
-    if config.spiral == "mirjalili":
-        # u recovered exactly: l = 2u - 1 with u a multiple of 2**-23 (ops/random.py)
-        l = spiral_l(0.5 * (draws.l + 1.0), t, T, dtype)
-    else:
-        l = draws.l  # section 2.3: l ~ U(-1, 1)
 
+    unit = (params.weight == schedules.WEIGHT_STRATEGIES.index("fixed")
+            if config.weight == DATA else None)
     moved = whale_move(state.positions, state.best_position, draws.rand_index, A, C, l,
-                       draws.spiral, gamma, params.b)
+                       draws.spiral, gamma, params.b, unit)
     positions = pop_ops.clip_to_box(moved, lower, upper)
     fitness = problem.evaluate(positions)
     best_position, best_fitness = pop_ops.update_best(positions, fitness, state.best_position,
