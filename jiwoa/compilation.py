@@ -71,8 +71,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
-import sys
 import threading
 import time
 from contextlib import contextmanager
@@ -82,7 +80,8 @@ from typing import Any, Callable, Iterator
 import jax
 from jax.experimental.compilation_cache import compilation_cache as cc
 
-from jiwoa import program_store
+from jiwoa import cache_folder, program_store
+from jiwoa.cache_folder import ENV_DIR, cache_stats, default_cache_dir
 
 __all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PER_UNIT",
            "check_mode", "choose_level", "estimate_seconds", "Program", "CompileInfo",
@@ -318,27 +317,6 @@ class Program:
 # ----------------------------------------------------------------------------------------------
 # Persistent cache
 
-ENV_DIR = "JIWOA_CACHE_DIR"
-_OFF = ("", "0", "off", "none", "false", "no")
-
-
-def default_cache_dir() -> Path | None:
-    """Where jiwoa keeps compiled programs (module docstring); None when ``JIWOA_CACHE_DIR``
-    says ``off`` (or ``0``, ``none``, ``false``, ``no``, empty)."""
-    env = os.environ.get(ENV_DIR)
-    if env is not None:
-        if env.strip().lower() in _OFF:
-            return None
-        return Path(env).expanduser()
-    if sys.platform == "darwin":
-        base = Path.home() / "Library" / "Caches"
-    elif sys.platform.startswith("win"):
-        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
-    else:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "jiwoa" / "xla"
-
-
 def cache_dir() -> Path | None:
     """The persistent cache folder JAX uses in this process, or None when it is off."""
     path = jax.config.jax_compilation_cache_dir
@@ -386,26 +364,10 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, *,
     return path
 
 
-def cache_stats(path: str | os.PathLike | None = None) -> dict:
-    """``{"path", "entries", "exported", "bytes"}`` of a cache folder (default
-    :func:`default_cache_dir`): XLA programs, exported programs (``exported/``,
-    :mod:`jiwoa.program_store`) and the bytes of every file, both stores together."""
-    path = default_cache_dir() if path is None else Path(path)
-    if path is None or not path.is_dir():
-        return {"path": None if path is None else str(path), "entries": 0, "exported": 0,
-                "bytes": 0}
-    files = [p for p in path.rglob("*") if p.is_file()]
-    return {"path": str(path), "entries": sum(1 for p in files if p.name.endswith("-cache")),
-            "exported": len(program_store.entries(path / program_store.SUBDIR)),
-            "bytes": sum(p.stat().st_size for p in files)}
-
-
 def clear_cache(path: str | os.PathLike | None = None) -> dict:
     """Delete every entry of a cache folder (default :func:`default_cache_dir`), the exported
     programs with the XLA ones, and this process's memory of exported programs; returns the
     :func:`cache_stats` it had."""
-    stats = cache_stats(path)
-    if stats["path"] is not None and Path(stats["path"]).is_dir():
-        shutil.rmtree(stats["path"])
+    stats = cache_folder.clear_cache(path)
     program_store.forget()
     return stats
