@@ -1,6 +1,7 @@
 """What a person waits for: cold and warm wall time of jiwoa's first answers.
 
     python benchmarks/latency.py [--quick] [--repeats 2] [--skip-reproduce] [--skip-mealpy]
+        [--skip-plans] [--root CHECKOUT] [--json FILE]
 
 Every case runs in a new Python process, first with an empty persistent compilation cache
 ("cold": everything is compiled) and then again with the cache that run filled ("warm": a new
@@ -11,6 +12,7 @@ time is split into import, compile (trace + lower + XLA compile or cache load) a
 
 Cases:
 
+(0) ``jiwoa --help``: median wall of 5 new processes (the CLI answers without importing jax);
 (a) the README's ``jiwoa.minimize`` example (Rosenbrock 10-D, IWOA, 50 trials x 500 steps);
     "first call" is the call itself, without ``import jiwoa``. With mealpy installed
     (``pip install -e '.[bench]'``), its ``OriginalWOA`` on the same problem, population and
@@ -20,6 +22,13 @@ Cases:
 (c) ``jiwoa bench --config configs/table42.toml`` (7 algorithms x 9 functions x 50 trials x
     500 steps, float64);
 (d) ``jiwoa reproduce --quick`` (every study), warm = a second run into a new ``--out``.
+
+Each row also counts the XLA programs the process built (compiled or loaded): large ones
+(jiwoa's compiled programs, :class:`jiwoa.compilation.Program`) and tiny ones (anything else:
+eager ``jax.numpy`` work outside a compiled program), with the names of the tiny ones.
+``--root CHECKOUT`` runs every case against another checkout's jiwoa (``PYTHONPATH``; e.g. a
+``git worktree`` of the revision before a change), so that before and after are measured by
+the same script on the same machine in one session.
 
 ``--quick`` runs (a) and (b) at small sizes only. Also printed: the crossover of the XLA
 optimisation levels (IWOA on F1 30-D, population 30, 500 steps, 50 to 5,000 trials: compile
@@ -58,8 +67,12 @@ PRELUDE = textwrap.dedent(f"""
     from jax import monitoring
     _dur = collections.defaultdict(float)
     _hits = collections.Counter()
-    monitoring.register_event_duration_secs_listener(
-        lambda name, secs, **kw: _dur.__setitem__(name, _dur[name] + secs))
+    _built = []   # (program name, seconds) of every XLA compile or cache load
+    def _on_duration(name, secs, **kw):
+        _dur[name] += secs
+        if name == "/jax/core/compile/backend_compile_duration":
+            _built.append((str(kw.get("fun_name", "?")), secs))
+    monitoring.register_event_duration_secs_listener(_on_duration)
     monitoring.register_event_listener(lambda name, **kw: _hits.update([name]))
     import jiwoa
     jiwoa.minimize   # `import jiwoa` loads its public API on first use: count it as import
@@ -69,7 +82,22 @@ PRELUDE = textwrap.dedent(f"""
         compile_s = sum(d.get("/jax/core/compile/" + k, 0.0) for k in (
             "jaxpr_trace_duration", "jaxpr_to_mlir_module_duration", "backend_compile_duration"))
         now = time.perf_counter() - _t0
+        # large = a program of jiwoa's (a compilation.Program's function, or the exported
+        # wrapper of one); tiny = anything else (eager jax.numpy outside compiled programs)
+        from jiwoa import compilation as _c
+        _names = set()
+        for _m in list(sys.modules.values()):
+            if getattr(_m, "__name__", "").startswith("jiwoa"):
+                for _v in list(vars(_m).values()):
+                    if isinstance(_v, _c.Program):
+                        _names |= {{_v.fun.__name__, "jiwoa_" + _v.name}}
+        _large = [n for n, _ in _built if any(k in n for k in _names)]
+        _tiny = collections.Counter(n for n, _ in _built if not any(k in n for k in _names))
         out = {{"wall": now, "wall_total": now, "import": _t_import, "compile": compile_s,
+               "trace": d.get("/jax/core/compile/jaxpr_trace_duration", 0.0)
+                        + d.get("/jax/core/compile/jaxpr_to_mlir_module_duration", 0.0),
+               "programs_large": len(_large), "programs_tiny": sum(_tiny.values()),
+               "tiny_names": dict(_tiny.most_common(12)),
                "xla": d.get("/jax/core/compile/backend_compile_duration", 0.0),
                "cache_hits": _hits["/jax/compilation_cache/cache_hits"],
                "cache_writes": _hits["/jax/compilation_cache/cache_misses"]}}
@@ -125,8 +153,18 @@ CLI = PRELUDE + textwrap.dedent("""
 """)
 
 
+ROOT_OVERRIDE: str | None = None   # --root: run the cases against another checkout
+
+
+def _env(**extra) -> dict:
+    env = dict(os.environ, **extra)
+    if ROOT_OVERRIDE is not None:
+        env["PYTHONPATH"] = ROOT_OVERRIDE + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
 def run_case(code: str, args, cache: Path, cwd: Path, timeout: int = 1800) -> dict:
-    env = dict(os.environ, JIWOA_CACHE_DIR=str(cache))
+    env = _env(JIWOA_CACHE_DIR=str(cache))
     start = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, env=env,
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -142,6 +180,18 @@ def run_case(code: str, args, cache: Path, cwd: Path, timeout: int = 1800) -> di
     return out
 
 
+def help_seconds(cwd: Path, runs: int = 5) -> float:
+    """Median wall seconds of ``jiwoa --help`` in a new process (Python start-up included)."""
+    code = "import sys; from jiwoa.cli import main; sys.exit(main(['--help']))"
+    times = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], cwd=cwd, env=_env(), check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def cold_warm(code, make_args, repeats: int, cwd: Path) -> dict:
     """Median over ``repeats`` of (cold: empty cache, warm: the cache the cold run filled)."""
     colds, warms = [], []
@@ -154,9 +204,9 @@ def cold_warm(code, make_args, repeats: int, cwd: Path) -> dict:
             shutil.rmtree(cache, ignore_errors=True)
     med = lambda runs, k: float(np.median([x[k] for x in runs if x.get(k) is not None])) \
         if any(x.get(k) is not None for x in runs) else None  # noqa: E731
-    keys = set().union(*(x.keys() for x in colds + warms))
-    return {"cold": {k: med(colds, k) for k in keys if k not in ("best_sha",)},
-            "warm": {k: med(warms, k) for k in keys if k not in ("best_sha",)},
+    keys = set().union(*(x.keys() for x in colds + warms)) - {"best_sha", "tiny_names"}
+    return {"cold": {k: med(colds, k) for k in keys} | {"tiny_names": colds[0]["tiny_names"]},
+            "warm": {k: med(warms, k) for k in keys} | {"tiny_names": warms[0]["tiny_names"]},
             "same_result": len({x.get("best_sha") for x in colds + warms}) == 1,
             "runs": repeats}
 
@@ -208,12 +258,21 @@ def main() -> None:
                     help="cold/warm pairs per case (default 2; --quick 1)")
     ap.add_argument("--skip-reproduce", action="store_true")
     ap.add_argument("--skip-mealpy", action="store_true")
+    ap.add_argument("--skip-plans", action="store_true", help="no (b) rows")
+    ap.add_argument("--root", default=None,
+                    help="run every case against the jiwoa of this checkout (PYTHONPATH), e.g. "
+                         "a git worktree of the revision to compare with")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args()
+    global ROOT_OVERRIDE
+    ROOT_OVERRIDE = None if args.root is None else str(Path(args.root).resolve())
     repeats = args.repeats or (1 if args.quick else 2)
     work = Path(tempfile.mkdtemp(prefix="jiwoa-latency-"))
     results = {}
     try:
+        print("(0) jiwoa --help ...", flush=True)
+        results["help"] = help_seconds(work)
+        print(f"  median {results['help']:.3f} s", flush=True)
         print("(a) README minimize example ...", flush=True)
         mealpy = [] if args.skip_mealpy else ["--mealpy"]
         results["minimize"] = cold_warm(MINIMIZE, lambda r, phase: mealpy if phase == "cold"
@@ -224,7 +283,8 @@ def main() -> None:
               f", second call {a['cold']['second_call']:.3f} s; mealpy one trial "
               f"{_fmt(a['cold'].get('mealpy_one_trial'), 3)} s", flush=True)
         small = ["--trials", "5", "--steps", "20"] if args.quick else []
-        for name in ("plan_2d", "plan_3d", "plan_terrain", "plan_warehouse"):
+        for name in () if args.skip_plans else ("plan_2d", "plan_3d", "plan_terrain",
+                                                   "plan_warehouse"):
             print(f"(b) jiwoa plan {name} ...", flush=True)
             results[name] = cold_warm(
                 CLI, lambda r, phase, n=name: ["plan", "--config", str(ROOT / "configs" / f"{n}.toml"),
@@ -257,16 +317,26 @@ def main() -> None:
           "wall = the whole process including Python start-up; compile = trace + lower + XLA "
           "compile or cache load; other = running + host work.")
     print()
-    print("| case | cold wall | cold import | cold compile | cold other | warm wall | "
-          "warm compile | warm other | programs loaded warm |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| case | cold wall | cold import | cold trace+lower | cold XLA | cold other | "
+          "programs (large / tiny) | warm wall | warm trace+lower | warm XLA | warm other | "
+          "loaded warm |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, r in results.items():
-        if name == "crossover":
+        if name in ("crossover", "help"):
             continue
         c, w = r["cold"], r["warm"]
-        print(f"| {name} | {c['process_wall']:.1f} | {c['import']:.1f} | {c['compile']:.1f} | "
-              f"{c['other']:.1f} | {w['process_wall']:.1f} | {w['compile']:.1f} | "
-              f"{w['other']:.1f} | {w['cache_hits']:.0f} |")
+        print(f"| {name} | {c['process_wall']:.1f} | {c['import']:.1f} | {c['trace']:.1f} | "
+              f"{c['xla']:.1f} | {c['other']:.1f} | {c['programs_large']:.0f} / "
+              f"{c['programs_tiny']:.0f} | {w['process_wall']:.1f} | {w['trace']:.1f} | "
+              f"{w['xla']:.1f} | {w['other']:.1f} | {w['cache_hits']:.0f} |")
+    print()
+    print(f"jiwoa --help: {results['help']:.3f} s (median of 5 new processes).")
+    for name, r in results.items():
+        if name not in ("crossover", "help") and r["cold"].get("tiny_names"):
+            print(f"tiny programs of {name} (cold): {r['cold']['tiny_names']}")
+    print("trace+lower and XLA are summed over threads: with compile-ahead "
+          "(jiwoa.pipeline) they overlap the runs, so 'other' (wall - import - trace+lower "
+          "- XLA) is a lower bound of run + host time.")
     a = results["minimize"]
     print()
     print(f"README example, the call itself: cold {a['cold']['first_call']:.2f} s (of which "
