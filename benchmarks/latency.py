@@ -259,6 +259,8 @@ def main() -> None:
     ap.add_argument("--skip-reproduce", action="store_true")
     ap.add_argument("--skip-mealpy", action="store_true")
     ap.add_argument("--skip-plans", action="store_true", help="no (b) rows")
+    ap.add_argument("--skip-crossover", action="store_true",
+                    help="no crossover of the XLA levels (measured in this process)")
     ap.add_argument("--root", default=None,
                     help="run every case against the jiwoa of this checkout (PYTHONPATH), e.g. "
                          "a git worktree of the revision to compare with")
@@ -306,8 +308,9 @@ def main() -> None:
                                            str(work / f"rep-{r}-{phase}")], 1, work)
                 print(f"  cold {results['reproduce']['cold']['process_wall']:.1f} s, warm "
                       f"{results['reproduce']['warm']['process_wall']:.1f} s", flush=True)
-            print("crossover of the levels (IWOA, F1 30-D x 30 x 500 steps) ...", flush=True)
-            results["crossover"] = crossover()
+            if not args.skip_crossover:
+                print("crossover of the levels (IWOA, F1 30-D x 30 x 500 steps) ...", flush=True)
+                results["crossover"] = crossover()
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
