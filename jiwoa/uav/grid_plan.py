@@ -253,8 +253,8 @@ def _astar_program(scene, occ, cell, config, cost, max_slope=None, smooth=True,
 def _grid_box_traced(scene):
     nd = scene.ndim
     lo = scene.lower[:nd]
-    if nd == 3 and scene.altitude_reference != "agl":
-        lo = lo.at[2].set(scene.altitude[0])
+    if nd == 3:   # the band's floor (AMSL) or the box's (AGL): the `agl` flag is data
+        lo = jnp.where(scene.agl, lo, lo.at[2].set(scene.altitude[0]))
     return lo
 
 

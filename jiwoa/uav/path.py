@@ -65,10 +65,26 @@ Everything below is computed on the polyline through those dense samples (segmen
   climb by margin / diagonal x segment length): the optimiser aims a little inside every limit,
   and feasibility is judged at the limit itself.
 
+**One traced cost for many scenes.** Nothing above branches in Python on a scene but its
+``ndim`` (2-D: no ground, no F3, band or pitch) and whether it has an elevation model (a
+``dem`` scene's raster shape is a shape: its own program). The ground of a 3-D scene (the
+analytic terrain or the flat floor, which is no obstacle) and the altitude reference are the
+scene's ``has_terrain`` and ``agl`` flags, read by ``lax.cond``: unbatched under the
+planners' vmaps, so one branch runs. The obstacle and peak slots are visited by
+:func:`jiwoa.uav.scene.slot_loop` (one cond skips each block of 8 masked slots, so padding
+costs a skipped block). The AGL terms come from a cond and a select picks them, so that the
+AMSL terms keep the expressions (and the rounding) of the static AMSL path. Every 3-D scene of
+the same slot counts therefore shares one compiled program (:func:`path_problem` pads them,
+:func:`jiwoa.uav.scene.bucket_scene`); on the shipped studies its plans are bit for bit those
+of the code that compiled one program per scene kind (``benchmarks/compare_plans.py``). A
+terrain computed inside a cond can round differently from the same terrain inline (XLA fuses
+the branch apart): seen on a small test scene as a 1-ulp change of F1 in one of two plans,
+never on the shipped scenes.
+
 Everything is finite with finite gradients for every finite input (norms and angles of zero
 vectors are guarded: :mod:`jiwoa.numerics`); tested.
 
-Longer than 450 lines: about 290 lines of code and 130 of documentation of the cost's readings
+Longer than 450 lines: about 360 lines of code and 210 of documentation of the cost's readings
 (above). The decoding, the clearance, the cost terms and the constraint violations share the
 dense samples and the per-segment clearance inside one traced function, so they stay together.
 """
@@ -87,7 +103,8 @@ from jiwoa.core import Problem
 from jiwoa.numerics import safe_atan2, safe_norm, safe_norm_rows
 from jiwoa.uav import spline
 from jiwoa.uav.dem import Dem, slope_bound as dem_slope_bound
-from jiwoa.uav.scene import Scene, altitude_z_range, scene_ground, surface_height
+from jiwoa.uav.scene import (Scene, altitude_z_range, bucket_scene, slot_loop,
+                              surface_height)
 
 __all__ = ["PathConfig", "CostParams", "PathTerms", "PathData", "PathCost", "evaluate",
            "decode", "encode", "evaluate_nodes", "path_problem", "FRAMES", "ALTITUDE_FLOOR", "AHP_WEIGHTS",
@@ -333,7 +350,7 @@ def _clearances(a, b, scene: Scene, pts):
                  safe_norm_rows([sph[k, i] - pts[i] for i in range(3)]) - sph[k, 3])
             return both(scene.sphere_mask[k], acc, d, q)
 
-        best, pbest = jax.lax.fori_loop(0, sph.shape[0], sphere, (best, pbest))
+        best, pbest = slot_loop(scene.sphere_mask, sphere, (best, pbest))
     if scene.cylinders.shape[0]:
         cyl = scene.cylinders.astype(dt)
         inv = _inverse_square(ab[:2])
@@ -349,21 +366,35 @@ def _clearances(a, b, scene: Scene, pts):
                 pq = jnp.maximum(pr, jnp.maximum(cyl[k, 2] - pts[2], pts[2] - cyl[k, 3]))
             return both(scene.cylinder_mask[k], acc, jnp.maximum(q, w), pq)
 
-        best, pbest = jax.lax.fori_loop(0, cyl.shape[0], cylinder, (best, pbest))
-    ground = scene_ground(scene)
-    if ground is not None:  # the terrain or the elevation model: same bound, own slope bound
-        t = jax.tree_util.tree_map(lambda v: v.astype(dt) if v.dtype != jnp.bool_ else v,
-                                   ground)
-        if pts is None:
-            ca = a[2] - surface_height(t, a[0], a[1])
-            cb = b[2] - surface_height(t, b[0], b[1])
-        else:
-            gap = pts[2] - surface_height(t, pts[0], pts[1])
-            ca, cb = gap[:-1], gap[1:]
-            zero = [jnp.zeros_like(v) for v in pts]
-            pbest = jnp.minimum(pbest, _distance_from_gap(gap, pts, zero, t))
-        best = jnp.minimum(best, terrain_clearance(a, ab, ca, cb, t))
-    return best, pbest
+        best, pbest = slot_loop(scene.cylinder_mask, cylinder, (best, pbest))
+    if scene.ndim == 2:    # a plane: no ground (static)
+        return best, pbest
+    if scene.dem is not None:   # the elevation model: its own program (its raster's shape)
+        return _ground_clearance(a, b, ab, pts, best, pbest, _cast_ground(scene.dem, dt))
+
+    # the analytic terrain or the flat floor (which is no obstacle): data, one branch runs
+    def terrain(acc):
+        return _ground_clearance(a, b, ab, pts, *acc, _cast_ground(scene.terrain, dt))
+
+    return jax.lax.cond(scene.has_terrain, terrain, lambda acc: acc, (best, pbest))
+
+
+def _cast_ground(ground, dt):
+    return jax.tree_util.tree_map(lambda v: v.astype(dt) if v.dtype != jnp.bool_ else v, ground)
+
+
+def _ground_clearance(a, b, ab, pts, best, pbest, t):
+    """``(best, pbest)`` lowered to the certified distance to the ground ``t`` (a
+    :class:`Terrain` or a :class:`Dem`: the same bound, each its own slope bound)."""
+    if pts is None:
+        ca = a[2] - surface_height(t, a[0], a[1])
+        cb = b[2] - surface_height(t, b[0], b[1])
+    else:
+        gap = pts[2] - surface_height(t, pts[0], pts[1])
+        ca, cb = gap[:-1], gap[1:]
+        zero = [jnp.zeros_like(v) for v in pts]
+        pbest = jnp.minimum(pbest, _distance_from_gap(gap, pts, zero, t))
+    return jnp.minimum(best, terrain_clearance(a, ab, ca, cb, t)), pbest
 
 
 def terrain_clearance(a, ab, ca, cb, terrain) -> jax.Array:
@@ -441,7 +472,7 @@ def terrain_slope_bound(a, ab, terrain, reach=0.0) -> jax.Array:
                                0.0)
 
     zero = jnp.zeros(a[0].shape, a[0].dtype)
-    return terrain.base_lipschitz + jax.lax.fori_loop(0, peaks.shape[0], peak, zero)
+    return terrain.base_lipschitz + slot_loop(terrain.peak_mask, peak, zero)
 
 
 def _inverse_square(ab):
@@ -471,13 +502,17 @@ def _threat(seg_len, clearance, d_min):
 
 def ground_rows(scene: Scene, x, y) -> jax.Array:
     """The ground height under the points ``(x, y)`` (rows, jax): the terrain, the elevation
-    model, or the flat floor at the box's lower z (``3d``, ``warehouse``)."""
-    ground = scene_ground(scene)
-    if ground is None:
-        return jnp.full(x.shape, scene.lower[2], x.dtype)
-    t = jax.tree_util.tree_map(lambda v: v.astype(x.dtype) if v.dtype != jnp.bool_ else v,
-                               ground)
-    return surface_height(t, x, y)
+    model, or the flat floor at the box's lower z (``3d``, ``warehouse``). The terrain or the
+    floor is chosen by ``lax.cond`` on the scene's ``has_terrain`` flag (data); an elevation
+    model is static (its own program)."""
+    if scene.dem is not None:
+        return surface_height(_cast_ground(scene.dem, x.dtype), x, y)
+
+    def terrain():
+        return surface_height(_cast_ground(scene.terrain, x.dtype), x, y)
+
+    return jax.lax.cond(scene.has_terrain, terrain,
+                        lambda: jnp.full(x.shape, scene.lower[2], x.dtype))
 
 
 def evaluate(x: jax.Array, scene: Scene, params: CostParams, config: PathConfig) -> PathTerms:
@@ -556,21 +591,28 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
         # (start, waypoints, goal; `poly`, as for the turning angles), T = num_waypoints + 1
         # terms dz_t^2 / (1 - cos(2 pi (z_t - H_min) / (H_max - H_min))), independent of
         # num_samples (summed over the dense segments, it shrank like 1 / num_samples).
-        zt = poly[:, 2]
-        if scene.altitude_reference == "agl":
-            # section 5.5 read above ground level: the paper's F3 charges altitude changes and
-            # pulls toward the middle of the band; with the band in AGL both read the height
-            # above the ground h_t = z_t - ground(x_t, y_t), so a path that follows the terrain
-            # at a constant height costs nothing and the phase refers to the band the constraint
-            # uses (climbing with the ground is left to the pitch limit and the length)
-            zt = zt - ground_rows(scene, poly[:, 0], poly[:, 1])
-            z = z - ground_rows(scene, pts[0], pts[1])              # h(s) for the band
-        dzt = zt[1:] - zt[:-1]
-        phase = 2.0 * jnp.pi * (zt[1:] - h0) / (h1 - h0)
-        denom = jnp.maximum(1.0 - jnp.cos(phase), ALTITUDE_FLOOR)   # the reading above: 1 - cos
-        altitude = jnp.sum(dzt * dzt / denom)                        # F3 (5.5)
-        band = outside(h0, h1, z, 0.0)
-        band_m = outside(h0, h1, z, m)
+        def heights(zt, z):  # F3 (5.5) of the path points' heights zt, the band of the samples' z
+            dzt = zt[1:] - zt[:-1]
+            phase = 2.0 * jnp.pi * (zt[1:] - h0) / (h1 - h0)
+            denom = jnp.maximum(1.0 - jnp.cos(phase), ALTITUDE_FLOOR)  # the reading: 1 - cos
+            return (jnp.sum(dzt * dzt / denom), outside(h0, h1, z, 0.0), outside(h0, h1, z, m))
+
+        # section 5.5 read above ground level: the paper's F3 charges altitude changes and
+        # pulls toward the middle of the band; with the band in AGL both read the height above
+        # the ground h_t = z_t - ground(x_t, y_t), so a path that follows the terrain at a
+        # constant height costs nothing and the phase refers to the band the constraint uses
+        # (climbing with the ground is left to the pitch limit and the length); the band reads
+        # h(s) = z(s) - ground(x(s), y(s)). The `agl` flag is data: the AGL terms come from a
+        # lax.cond (not computed for AMSL) and a select picks them, so the AMSL terms are the
+        # static AMSL path's expressions, bit for bit (a cond around them rounded the band sum
+        # differently: XLA fused it otherwise).
+        amsl = heights(poly[:, 2], z)
+        above = jax.lax.cond(
+            scene.agl,
+            lambda: heights(poly[:, 2] - ground_rows(scene, poly[:, 0], poly[:, 1]),
+                            z - ground_rows(scene, pts[0], pts[1])),
+            lambda: tuple(jnp.zeros((), dt) for _ in range(3)))
+        altitude, band, band_m = (jnp.where(scene.agl, g, a) for a, g in zip(amsl, above))
         # pitch (5.4): mu_t = atan2(|dz|, |dxy|) <= max_pitch  <=>  |dz| <= tan(max_pitch) |dxy|
         climb = jnp.abs(dz) - jnp.tan(p.max_pitch) * horiz
         pitch = jnp.sum(jnp.maximum(climb, 0.0))
@@ -633,7 +675,13 @@ def decision_bounds(scene: Scene, config: PathConfig) -> tuple[np.ndarray, np.nd
 
 def path_problem(scene: Scene, config: PathConfig = PathConfig(),
                  params: CostParams = CostParams()) -> Problem:
-    """The path problem as a :class:`jiwoa.Problem` (``data`` = scene and cost params)."""
+    """The path problem as a :class:`jiwoa.Problem` (``data`` = scene and cost params).
+
+    The scene in ``data`` is :func:`jiwoa.uav.scene.bucket_scene` of ``scene`` (its obstacle
+    and peak lists padded to the shared slot counts; the same numbers, bit for bit) and the
+    problem's name says only the dimension, so every 3-D scene without an elevation model (and
+    every 2-D one) gives the same pytree structure and shapes: one compiled planner each.
+    """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a jiwoa.uav.Scene; got {type(scene).__name__}")
     if not isinstance(config, PathConfig):
@@ -642,5 +690,5 @@ def path_problem(scene: Scene, config: PathConfig = PathConfig(),
     lo, hi = decision_bounds(scene, config)
     dt = np.asarray(scene.lower).dtype
     return Problem(fitness=PathCost(config), lower=jnp.asarray(lo, dt), upper=jnp.asarray(hi, dt),
-                   name=f"path:{scene.name}", data=PathData(scene, CostParams(*(
+                   name=f"path ({scene.ndim}-D)", data=PathData(bucket_scene(scene), CostParams(*(
                        jnp.asarray(v, dt) for v in params))))

@@ -11,6 +11,13 @@ and many pick tasks in one call.
 * :func:`plan_tasks` plans N (start, goal) pairs in one scene x ``num_trials`` trials as one
   call (vmap over tasks of vmap over trials): the warehouse's many pick tasks.
 
+One program per planner, not per scene: the problem's scene is padded to shared slot counts
+(:func:`jiwoa.uav.scene.bucket_scene`, in :func:`jiwoa.uav.path.path_problem`) and its ground
+kind and altitude reference are data, so every 3-D scene without an elevation model (and
+every 2-D scene) of one path config, algorithm, population, steps and trial count runs the
+same compiled plan program, and likewise the same tasks program (a ``dem`` scene: its own,
+the raster's shape being a shape).
+
 Timing: compilation is measured apart (``compilation.Program.compile``); ``run_s`` is the wall
 time of the compiled batch, ``seconds_per_plan`` = ``run_s / num_trials``.
 """
@@ -196,6 +203,16 @@ def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfi
                num_trials: int = 10, seed: int = 0, dtype: Any = None, compile: str = "auto",
                **options) -> TasksResult:
     """Plan N pick tasks (``starts``, ``goals``: ``[N, ndim]``) x ``num_trials`` in one call.
+
+    One compiled tasks program serves every 3-D scene without an elevation model (and every
+    2-D scene) of the same config, algorithm, population, steps, task and trial counts: the
+    scene is padded to the shared slot counts and its flags are data (module docstring). It is
+    not :func:`plan`'s program: the tasks' (task, trial) pairs run vmapped in chunks of
+    ``TASK_CHUNK`` with the endpoints batched, which rounds the final scoring differently from
+    a call of ``plan`` per task (measured on plan_warehouse: the same waypoints, a cost 2.9e-6
+    apart, and one plan's penalty jump flipped), and keeps the plans per second of 50-pair
+    batches (a 10-trial ``plan`` call per task: 2.2 against 3.1 plans per second for 20
+    tasks x 10 trials of IWOA, measured once on the shared 2-core machine).
 
     Every task must be valid in the scene (inside the box and the altitude band, clear of every
     obstacle by the safety radius): checked on the host first, with the task's index in the

@@ -1,7 +1,6 @@
 """UAV environments (section 5.1): fixed-capacity pytrees built from a TOML table or a seed.
 
-A :class:`Scene` holds everything the path cost needs as arrays, so scenes of the same kind and
-the same obstacle capacities share one compiled program::
+A :class:`Scene` holds everything the path cost needs as arrays (its leaves)::
 
     lower, upper [3]        the flight box (2-D scenes: z = 0 in both)
     start, goal [3]
@@ -9,12 +8,32 @@ the same obstacle capacities share one compiled program::
     altitude [2]            (H_min, H_max), section 5.4's band; 2-D scenes: (-inf, inf) unused
     spheres [Ks, 4]         (x, y, z, r)                      + sphere_mask [Ks]
     cylinders [Kc, 5]       (x, y, z_bottom, z_top, r), axis vertical  + cylinder_mask [Kc]
-    terrain                 :class:`Terrain` (used when ``has_terrain``)
-    dem                     :class:`jiwoa.uav.dem.Dem` (``has_dem``; None in other kinds)
+    terrain                 :class:`Terrain`: peaks [P, 5] + peak_mask [P] (inert unless
+                            ``has_terrain``)
+    has_terrain []          bool: the ground is the analytic terrain (else the flat floor)
+    agl []                  bool: the band is above ground level (``altitude_reference``)
+    dem                     :class:`jiwoa.uav.dem.Dem` (``kind = "dem"``; None in other kinds)
 
-A 2-D circle is a cylinder from -1e6 to 1e6 (the 2-D plane is z = 0). The static part of a
-scene (``kind``, ``ndim``, ``has_terrain``, ``has_dem``, ``name``, ``altitude_reference``) is
-pytree metadata.
+and one static field, ``ndim`` (2 or 3). ``kind`` and ``name`` are labels for reports: not
+pytree fields (never part of a compiled program's key; a ``tree_map`` rebuilds a scene without
+them, :func:`cast_scene` keeps them). So two scenes share one compiled program exactly when
+they have the same ``ndim``, the same slot counts (Ks, Kc, P) and both have no elevation
+model: the ground kind (flat floor or analytic terrain) and the altitude reference are data,
+selected inside the program by ``lax.cond`` on the unbatched flags (one branch runs), and the
+obstacle and peak loops skip every block of ``SLOT_BLOCK`` masked slots with one ``lax.cond``
+(:func:`slot_loop`). An elevation model's raster shape is a shape: a ``dem`` scene compiles
+its own program (``dem`` is None in every other scene, a :class:`Dem` in it).
+
+**Slot counts.** :func:`parse_scene` gives every list exactly as many slots as it has
+entries (or ``[capacity]``'s counts); :func:`bucket_scene` pads a scene to the shared counts,
+``max(SLOT_MINIMUM[list], next power of two of its entries)`` (spheres 16, cylinders 64,
+peaks 8; 2-D scenes keep 0 sphere slots, they cannot hold spheres), which the planners
+(:func:`jiwoa.uav.path.path_problem`) apply: every shipped 3-D scene (15 spheres; 4 spheres
+and 5 peaks; 40 columns) gets the same shapes. A padded slot is inert (masked; its block
+skipped when the whole block is), so a padded scene's cost is bit for bit the unpadded one's
+(tested).
+
+A 2-D circle is a cylinder from -1e6 to 1e6 (the 2-D plane is z = 0).
 
 **Altitude reference** (``altitude_reference = "amsl" | "agl"``, 3-D kinds, default
 ``"amsl"``): the band ``altitude = [H_min, H_max]`` bounds either z itself (``"amsl"``, above
@@ -24,7 +43,8 @@ height). The ground is the terrain or the elevation model, and in ``3d`` and ``w
 scenes the flat floor at the box's lower z (:func:`host_ground`, :func:`ground_range`). The
 z range a plan can use is :func:`altitude_z_range`: the band itself (AMSL) or, for AGL,
 ``[ground_min + H_min, ground_max + H_max]`` clipped to the box, with certified bounds of the
-ground over the box.
+ground over the box. Read on the host with the ``altitude_reference`` property (``"agl"``
+or ``"amsl"``, from the ``agl`` flag).
 
 Kinds:
   ``2d``         a plane with circular obstacles;
@@ -46,10 +66,11 @@ to the ground surface, ``gap / sqrt(1 + L^2)`` with ``gap = z - ground(x, y)`` a
 the ground's slope within reach ``gap`` (argument: ``jiwoa.uav.path.terrain_clearance``;
 :func:`host_clearance` computes the same bound for one point).
 
-Longer than 450 lines: about 540 lines of code for the five scene kinds' one pytree, its TOML
-parsing and validation, the seeded random obstacles, the host-side clearance used to check
-them and the host-side ground (heights, bounds over the box) that the AGL band is read
-against; every kind goes through the same validation path, which is why they share a module.
+Longer than 450 lines: about 640 lines of code for the five scene kinds' one pytree, its slot
+buckets (the padding that lets scenes share a program), its TOML parsing and validation, the
+seeded random obstacles, the host-side clearance used to check them and the host-side ground
+(heights, bounds over the box) that the AGL band is read against; every kind goes through the
+same validation path, which is why they share a module.
 """
 
 from __future__ import annotations
@@ -71,7 +92,8 @@ from jiwoa.uav.dem import (DEFAULT_TILE, Dem, DemError, extent, height as dem_he
 __all__ = ["Scene", "Terrain", "SceneError", "KINDS", "parse_scene", "scene_to_dict",
            "ground_height", "terrain_lipschitz", "check_endpoint", "cast_scene", "FAR",
            "scene_origin", "scene_ground", "surface_height", "host_clearance", "host_ground",
-           "ground_range", "altitude_z_range", "band_text", "ALTITUDE_REFERENCES"]
+           "ground_range", "altitude_z_range", "band_text", "ALTITUDE_REFERENCES", "slot_loop",
+           "bucket_scene", "pad_scene", "bucket_slots", "SLOT_MINIMUM", "SLOT_BLOCK"]
 
 KINDS = ("2d", "3d", "terrain", "warehouse", "dem")
 ALTITUDE_REFERENCES = ("amsl", "agl")  # the band above the datum (z) or above the ground
@@ -113,6 +135,8 @@ jax.tree_util.register_dataclass(
 
 @dataclasses.dataclass(frozen=True)
 class Scene:
+    """One environment (module docstring: the leaves, the static ``ndim``, the labels)."""
+
     lower: Any
     upper: Any
     start: Any
@@ -125,34 +149,144 @@ class Scene:
     cylinder_mask: Any
     terrain: Terrain
     dem: Any = None
-    kind: str = "2d"
+    has_terrain: Any = False       # bool []: data, read by lax.cond inside a program
+    agl: Any = False               # bool []: data, the band is above ground level
     ndim: int = 2
-    has_terrain: bool = False
-    name: str = "scene"
-    has_dem: bool = False
-    altitude_reference: str = "amsl"
+    kind: str | None = None        # label (not a pytree field)
+    name: str | None = None        # label (not a pytree field)
 
     @property
     def diagonal(self) -> float:
         return float(np.linalg.norm(np.asarray(self.upper) - np.asarray(self.lower)))
 
+    @property
+    def has_dem(self) -> bool:
+        """Whether the ground is an elevation model (static: ``dem`` is a :class:`Dem`)."""
+        return self.dem is not None
+
+    @property
+    def altitude_reference(self) -> str:
+        """``"agl"`` or ``"amsl"``, read on the host from the ``agl`` flag (inside a traced
+        function the flag is a tracer: select with ``lax.cond(scene.agl, ...)`` instead)."""
+        return "agl" if bool(np.asarray(self.agl)) else "amsl"
+
     def with_endpoints(self, start, goal) -> "Scene":
         """The same scene with other start and goal arrays (a pick task; may be batched)."""
         return dataclasses.replace(self, start=start, goal=goal)
+
+    def with_labels(self, like: "Scene") -> "Scene":
+        """This scene with ``like``'s ``kind`` and ``name`` (after a ``tree_map``)."""
+        return dataclasses.replace(self, kind=like.kind, name=like.name)
 
 
 jax.tree_util.register_dataclass(
     Scene,
     data_fields=["lower", "upper", "start", "goal", "safety_radius", "altitude", "spheres",
-                 "sphere_mask", "cylinders", "cylinder_mask", "terrain", "dem"],
-    meta_fields=["kind", "ndim", "has_terrain", "name", "has_dem", "altitude_reference"])
+                 "sphere_mask", "cylinders", "cylinder_mask", "terrain", "dem", "has_terrain",
+                 "agl"],
+    meta_fields=["ndim"], drop_fields=["kind", "name"])
+
+
+SLOT_BLOCK = 8  # slot_loop's block: one lax.cond skips a block of masked slots
+
+
+def slot_loop(mask, step, init, block: int = SLOT_BLOCK):
+    """``step(k, carry)`` over the slots ``k`` of ``mask`` ``[K]`` (bool) in slot order,
+    skipping every block of ``block`` consecutive slots that holds no active slot.
+
+    ``step`` masks itself, as a plain ``fori_loop`` over the slots would need: it leaves the
+    carry unchanged on a masked slot (``jnp.where(mask[k], ...)``), because the masked slots
+    of a block that holds an active one are run. The blocks are a static ``fori_loop`` whose
+    step is a ``lax.cond`` on ``any(mask[block])`` around a static ``fori_loop`` over the
+    block's slots (a last, shorter block when ``block`` does not divide K): static trip
+    counts, so the loop is reverse-differentiable (the refinement and the tests take
+    gradients), and XLA keeps the loop-invariant work out of the loops. The mask is scene
+    data, unbatched under the planners' vmaps, so the cond stays a conditional (one branch
+    runs): :func:`bucket_scene`'s padding costs a skipped block per ``block`` slots, and the
+    active slots' arithmetic is the plain loop's (the padded scene's numbers, bit for bit).
+    Measured against a ``lax.cond`` per slot (which moved the carry in and out of every slot's
+    conditional: 25-30% slower plans on plan_warehouse and plan_terrain) and a ``fori_loop``
+    up to the last active slot (a dynamic trip count: about 2x slower, and not
+    reverse-differentiable)."""
+    size = mask.shape[0]
+    width = max(1, min(int(block), size))
+    full, rest = divmod(size, width)
+
+    def run(first, count, carry):
+        return jax.lax.fori_loop(0, count, lambda i, c: step(first + i, c), carry)
+
+    def one(j, carry):
+        first = j * width
+        busy = jnp.any(jax.lax.dynamic_slice(mask, (first,), (width,)))
+        return jax.lax.cond(busy, lambda c: run(first, width, c), lambda c: c, carry)
+
+    carry = jax.lax.fori_loop(0, full, one, init) if full else init
+    if rest:
+        first = full * width
+        carry = jax.lax.cond(jnp.any(mask[first:]), lambda c: run(first, rest, c),
+                             lambda c: c, carry)
+    return carry
+
+
+SLOT_MINIMUM = {"spheres": 16, "cylinders": 64, "peaks": 8}  # bucket_scene's smallest counts
+
+
+def bucket_slots(entries: int, minimum: int) -> int:
+    """``max(minimum, the next power of two >= entries)`` (:func:`bucket_scene`'s rule)."""
+    return max(int(minimum), 1 << max(int(entries) - 1, 0).bit_length())
+
+
+def _pad_rows(arr, mask, slots: int, inert):
+    a, m = np.asarray(arr), np.asarray(mask)
+    extra = slots - a.shape[0]
+    if extra <= 0:
+        return arr, mask
+    rows = np.broadcast_to(np.asarray(inert, dtype=a.dtype), (extra, a.shape[1]))
+    return (jnp.asarray(np.concatenate([a, rows])),
+            jnp.asarray(np.concatenate([m, np.zeros(extra, dtype=bool)])))
+
+
+def pad_scene(scene: Scene, spheres: int | None = None, cylinders: int | None = None,
+              peaks: int | None = None) -> Scene:
+    """The scene with its sphere, cylinder and terrain-peak lists padded with inert, masked
+    slots up to the given counts (None or a smaller count: left as it is). Host-side
+    NumPy padding (no compiled program); labels kept. :func:`slot_loop` skips the new slots,
+    so every cost term is bit for bit the unpadded scene's."""
+    out = scene
+    if spheres is not None:
+        sph, smask = _pad_rows(scene.spheres, scene.sphere_mask, spheres, [0.0, 0.0, 0.0, 1.0])
+        out = dataclasses.replace(out, spheres=sph, sphere_mask=smask)
+    if cylinders is not None:
+        cyl, cmask = _pad_rows(scene.cylinders, scene.cylinder_mask, cylinders,
+                               [0.0, 0.0, 0.0, 0.0, 1.0])
+        out = dataclasses.replace(out, cylinders=cyl, cylinder_mask=cmask)
+    if peaks is not None:
+        t = scene.terrain
+        pk, pmask = _pad_rows(t.peaks, t.peak_mask, peaks, [0.0, 0.0, 0.0, 1.0, 1.0])
+        out = dataclasses.replace(out, terrain=dataclasses.replace(t, peaks=pk, peak_mask=pmask))
+    return out
+
+
+def bucket_scene(scene: Scene) -> Scene:
+    """The scene padded to the shared slot counts (module docstring): every list gets
+    :func:`bucket_slots` of its slot count and its ``SLOT_MINIMUM``; 2-D scenes keep their 0
+    sphere slots. Scenes of one ``ndim`` and no elevation model then share one compiled
+    planner program unless a list outgrows a bucket."""
+    ns = int(np.shape(scene.spheres)[0])
+    return pad_scene(
+        scene,
+        spheres=None if scene.ndim == 2 else bucket_slots(ns, SLOT_MINIMUM["spheres"]),
+        cylinders=bucket_slots(np.shape(scene.cylinders)[0], SLOT_MINIMUM["cylinders"]),
+        peaks=bucket_slots(np.shape(scene.terrain.peaks)[0], SLOT_MINIMUM["peaks"]))
 
 
 def scene_ground(scene: Scene):
-    """The scene's ground: its :class:`Terrain`, its :class:`jiwoa.uav.dem.Dem`, or None."""
-    if scene.has_terrain:
-        return scene.terrain
-    return scene.dem if scene.has_dem else None
+    """The scene's ground on the host: its :class:`Terrain`, its :class:`jiwoa.uav.dem.Dem`,
+    or None (reads the ``has_terrain`` flag's value: not for traced code, which selects with
+    ``lax.cond``, :func:`jiwoa.uav.path.ground_rows`)."""
+    if scene.dem is not None:
+        return scene.dem
+    return scene.terrain if bool(np.asarray(scene.has_terrain)) else None
 
 
 def surface_height(ground, x, y, xp=jnp):
@@ -247,18 +381,19 @@ def ground_height(terrain: Terrain, x, y, xp=jnp):
     r = safe_sqrt(u * u + v * v, xp=xp)  # |(u, v)|, guarded at 0 (jiwoa.numerics)
     z0 = (xp.sin(v + a) + b * xp.sin(u) + c * xp.cos(d * r) + e * xp.cos(v)
           + f * xp.sin(f * r) + g * xp.cos(v))
-    if xp is np:
-        px, py, ph, sx, sy = (terrain.peaks[..., i] for i in range(5))
+    if xp is np:  # the active peaks only: padding (bucket_scene) leaves the sum's bits alone
+        on = np.asarray(terrain.peaks)[np.asarray(terrain.peak_mask, dtype=bool)]
+        px, py, ph, sx, sy = (on[..., i] for i in range(5))
         xe, ye = np.expand_dims(x, -1), np.expand_dims(y, -1)
         each = ph * np.exp(-((xe - px) / sx) ** 2 - ((ye - py) / sy) ** 2)
-        peaks = np.sum(np.where(terrain.peak_mask, each, 0.0), axis=-1)
+        peaks = np.sum(each, axis=-1)
     else:  # a loop over the peak slots: elementwise on x, y (fast on XLA's CPU)
         def peak(k, acc):
             px, py, ph, sx, sy = (terrain.peaks[k, i] for i in range(5))
             h = ph * jnp.exp(-((x - px) / sx) ** 2 - ((y - py) / sy) ** 2)
             return acc + jnp.where(terrain.peak_mask[k], h, 0.0)
 
-        peaks = jax.lax.fori_loop(0, terrain.peaks.shape[0], peak, jnp.zeros_like(z0))
+        peaks = slot_loop(terrain.peak_mask, peak, jnp.zeros_like(z0))
     return terrain.base + terrain.amplitude * z0 + peaks
 
 
@@ -523,8 +658,8 @@ def parse_scene(raw: Mapping, where: str = "scene", dtype: Any = np.float32,
     scene_np = Scene(lower=lower, upper=upper, start=start, goal=goal,
                      safety_radius=np.float64(safety), altitude=altitude, spheres=sph,
                      sphere_mask=smask, cylinders=cyl, cylinder_mask=cmask, terrain=terrain,
-                     dem=dem, kind=kind, ndim=ndim, has_terrain=kind == "terrain", name=name,
-                     has_dem=dem is not None, altitude_reference=reference)
+                     dem=dem, has_terrain=np.bool_(kind == "terrain"),
+                     agl=np.bool_(reference == "agl"), ndim=ndim, kind=kind, name=name)
     if ndim == 3 and reference == "agl":
         zlo, zhi = altitude_z_range(scene_np)
         if not zlo < zhi:
@@ -551,7 +686,7 @@ def cast_scene(scene: Scene, dtype: Any) -> Scene:
             return jnp.asarray(arr)
         return jnp.asarray(arr, dtype=dtype)
 
-    return jax.tree_util.tree_map(cast, scene)
+    return jax.tree_util.tree_map(cast, scene).with_labels(scene)
 
 
 def _parse_terrain(raw: Mapping, where: str, lower, upper, enabled: bool) -> Terrain:
