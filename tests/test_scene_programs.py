@@ -4,8 +4,8 @@ buckets, the ground kind and the altitude reference as data).
 A padded scene (``bucket_scene``) gives the unpadded scene's cost terms bit for bit; the
 ``has_terrain`` and ``agl`` flags, read by ``lax.cond`` inside the program, give the terms of
 the same cost with the branch chosen in Python (the static path the flags replaced) bit for
-bit, and stay real conditionals under ``vmap``; two 3-D scene kinds run ONE compiled planner
-(``compile_count``: the second compiles nothing). Small fixed shapes: one program per kind.
+bit, and stay real conditionals under ``vmap``; two 3-D scene kinds run ONE compiled planner,
+and one tasks program (``compile_count``: the second compiles nothing). Small fixed shapes.
 """
 
 from __future__ import annotations
@@ -188,6 +188,20 @@ def test_two_3d_scene_kinds_share_one_compiled_planner():
         assert np.all(np.isfinite(res.terms.cost)) and res.waypoints.shape == (2, 4, 3)
     # the scene's arrays are what the plans read: another scene, other paths
     assert not np.array_equal(res.waypoints, first.waypoints)
+
+
+def test_pick_tasks_of_two_3d_scene_kinds_share_one_tasks_program():
+    def tasks(scene):   # two valid tasks of the scene: there and back
+        a, b = np.asarray(scene.start, float), np.asarray(scene.goal, float)
+        return np.stack([a, b]), np.stack([b, a])
+
+    first = planning.plan_tasks("woa", SCENES["warehouse"], *tasks(SCENES["warehouse"]),
+                                **SMALL)
+    before = compilation.compile_count()
+    other = planning.plan_tasks("woa", SCENES["terrain"], *tasks(SCENES["terrain"]), **SMALL)
+    assert compilation.compile_count() == before
+    assert first.terms.cost.shape == other.terms.cost.shape == (2, 2)
+    assert np.all(np.isfinite(other.terms.cost))
 
 
 def test_bad_task_is_refused_before_anything_compiles():
