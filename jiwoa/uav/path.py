@@ -309,9 +309,11 @@ def segment_clearance(a, b, scene: Scene) -> jax.Array:
 
     ``a``, ``b``: ``[S, 3]`` arrays or lists of three ``[S]`` coordinate rows; returns ``[S]``.
     See the module docstring for each shape (terrain: :func:`terrain_clearance`). Obstacles
-    are visited by a ``fori_loop`` over the slots (masked slots are skipped), each step
-    elementwise on the ``[S]`` rows: XLA's CPU code is several times slower on ``[S, K]``
-    planes reduced over a short minor axis.
+    are visited by a loop over the slots (:func:`jiwoa.uav.scene.slot_loop`: masked slots
+    leave the minimum alone, blocks of them are skipped), each step elementwise on the ``[S]``
+    rows: XLA's CPU code is several times slower on ``[S, K]`` planes reduced over a short
+    minor axis. The ground (3-D scenes): the terrain when the ``has_terrain`` flag says so (a
+    ``lax.cond``), the elevation model of a ``dem`` scene; the flat floor is no obstacle.
     """
     if not isinstance(a, (list, tuple)):
         a = [a[:, k] for k in range(3)]

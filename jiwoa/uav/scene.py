@@ -204,10 +204,11 @@ def slot_loop(mask, step, init, block: int = SLOT_BLOCK):
     data, unbatched under the planners' vmaps, so the cond stays a conditional (one branch
     runs): :func:`bucket_scene`'s padding costs a skipped block per ``block`` slots, and the
     active slots' arithmetic is the plain loop's (the padded scene's numbers, bit for bit).
-    Measured against a ``lax.cond`` per slot (which moved the carry in and out of every slot's
-    conditional: 25-30% slower plans on plan_warehouse and plan_terrain) and a ``fori_loop``
-    up to the last active slot (a dynamic trip count: about 2x slower, and not
-    reverse-differentiable)."""
+    Measured (process CPU seconds of 10 IWOA plans, shared 2-core machine) against a
+    ``lax.cond`` per slot, which moves the carry in and out of every slot's conditional (25-30%
+    more on plan_warehouse and plan_terrain), and a ``fori_loop`` up to the last active slot,
+    a dynamic trip count (up to 2x more, and not reverse-differentiable); blocks of 8 came
+    within about 10% of the unpadded loops of one program per scene."""
     size = mask.shape[0]
     width = max(1, min(int(block), size))
     full, rest = divmod(size, width)
