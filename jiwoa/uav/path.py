@@ -70,16 +70,18 @@ Everything below is computed on the polyline through those dense samples (segmen
 ``dem`` scene's raster shape is a shape: its own program). The ground of a 3-D scene (the
 analytic terrain or the flat floor, which is no obstacle) and the altitude reference are the
 scene's ``has_terrain`` and ``agl`` flags, read by ``lax.cond``: unbatched under the
-planners' vmaps, so one branch runs. The obstacle and peak slots are visited by
-:func:`jiwoa.uav.scene.slot_loop` (one cond skips each block of 8 masked slots, so padding
-costs a skipped block). The AGL terms come from a cond and a select picks them, so that the
-AMSL terms keep the expressions (and the rounding) of the static AMSL path. Every 3-D scene of
-the same slot counts therefore shares one compiled program (:func:`path_problem` pads them,
-:func:`jiwoa.uav.scene.bucket_scene`); on the shipped studies its plans are bit for bit those
-of the code that compiled one program per scene kind (``benchmarks/compare_plans.py``). A
-terrain computed inside a cond can round differently from the same terrain inline (XLA fuses
-the branch apart): seen on a small test scene as a 1-ulp change of F1 in one of two plans,
-never on the shipped scenes.
+planners' vmaps, so one branch runs. :func:`evaluate_nodes` puts its cond on the ground
+around the whole cost, each branch the cost of its ground kind written out, so that XLA fuses
+each branch as it fused the program of that kind alone (a cond around the terrain clearance
+only rounded F1 of a small test scene's plan 1 ulp apart: XLA fused the branch apart from the
+threat). The AGL terms come from a cond and a select picks them, so that the AMSL terms keep
+the expressions (and the rounding) of the static AMSL path. The obstacle and peak slots are
+visited by :func:`jiwoa.uav.scene.slot_loop` (one cond skips each block of 8 masked slots,
+so padding costs a skipped block). Every 3-D scene of the same slot counts therefore shares
+one compiled program (:func:`path_problem` pads them, :func:`jiwoa.uav.scene.bucket_scene`),
+and its plans of the shipped studies are bit for bit those of the code that compiled one
+program per scene kind (``benchmarks/compare_plans.py``). :func:`segment_clearance` (A*, the
+flight checks) reads the flag with its own cond.
 
 Everything is finite with finite gradients for every finite input (norms and angles of zero
 vectors are guarded: :mod:`jiwoa.numerics`); tested.
@@ -321,14 +323,15 @@ def segment_clearance(a, b, scene: Scene) -> jax.Array:
     return _clearances(a, b, scene, None)[0]
 
 
-def chain_clearance(pts, scene: Scene) -> tuple[jax.Array, jax.Array]:
+def chain_clearance(pts, scene: Scene, terrain: bool | None = None
+                    ) -> tuple[jax.Array, jax.Array]:
     """``(segments [M-1], points [M])`` for the polyline through the rows ``pts`` (3 x ``[M]``):
     :func:`segment_clearance` of every segment ``pts[t-1] -> pts[t]`` and the same certified
     bound at every point (a zero-length segment), in one pass over the obstacles."""
-    return _clearances([r[:-1] for r in pts], [r[1:] for r in pts], scene, pts)
+    return _clearances([r[:-1] for r in pts], [r[1:] for r in pts], scene, pts, terrain)
 
 
-def _clearances(a, b, scene: Scene, pts):
+def _clearances(a, b, scene: Scene, pts, terrain_on: bool | None = None):
     dt = a[0].dtype
     ab = [v - u for u, v in zip(a, b)]
     big = jnp.asarray(1e30, dt)
@@ -375,9 +378,12 @@ def _clearances(a, b, scene: Scene, pts):
         return _ground_clearance(a, b, ab, pts, best, pbest, _cast_ground(scene.dem, dt))
 
     # the analytic terrain or the flat floor (which is no obstacle): data, one branch runs
+    # (terrain_on: the branch evaluate_nodes' own cond on the flag has chosen)
     def terrain(acc):
         return _ground_clearance(a, b, ab, pts, *acc, _cast_ground(scene.terrain, dt))
 
+    if terrain_on is not None:
+        return terrain((best, pbest)) if terrain_on else (best, pbest)
     return jax.lax.cond(scene.has_terrain, terrain, lambda acc: acc, (best, pbest))
 
 
@@ -502,7 +508,7 @@ def _threat(seg_len, clearance, d_min):
     return jnp.where(d <= d_min, near, jnp.where(d <= 3.0 * d_min, mid, 0.0))
 
 
-def ground_rows(scene: Scene, x, y) -> jax.Array:
+def ground_rows(scene: Scene, x, y, terrain_on: bool | None = None) -> jax.Array:
     """The ground height under the points ``(x, y)`` (rows, jax): the terrain, the elevation
     model, or the flat floor at the box's lower z (``3d``, ``warehouse``). The terrain or the
     floor is chosen by ``lax.cond`` on the scene's ``has_terrain`` flag (data); an elevation
@@ -513,8 +519,12 @@ def ground_rows(scene: Scene, x, y) -> jax.Array:
     def terrain():
         return surface_height(_cast_ground(scene.terrain, x.dtype), x, y)
 
-    return jax.lax.cond(scene.has_terrain, terrain,
-                        lambda: jnp.full(x.shape, scene.lower[2], x.dtype))
+    def floor():
+        return jnp.full(x.shape, scene.lower[2], x.dtype)
+
+    if terrain_on is not None:      # chosen by the caller's cond
+        return terrain() if terrain_on else floor()
+    return jax.lax.cond(scene.has_terrain, terrain, floor)
 
 
 def evaluate(x: jax.Array, scene: Scene, params: CostParams, config: PathConfig) -> PathTerms:
@@ -525,7 +535,19 @@ def evaluate(x: jax.Array, scene: Scene, params: CostParams, config: PathConfig)
 def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
                    config: PathConfig) -> PathTerms:
     """:func:`evaluate` of the nodes ``[num_waypoints + 2, 3]`` (start, waypoints, goal) in
-    world coordinates, whatever the frame (used to score A*'s waypoints as they are)."""
+    world coordinates, whatever the frame (used to score A*'s waypoints as they are).
+
+    A 3-D scene without an elevation model: one ``lax.cond`` on its ``has_terrain`` flag
+    around the whole cost, each branch the cost of its ground kind written out (module
+    docstring), so XLA fuses each as it fused the program of that kind alone."""
+    if scene.ndim == 3 and scene.dem is None:
+        return jax.lax.cond(scene.has_terrain,
+                            lambda: _evaluate_nodes(nodes, scene, params, config, True),
+                            lambda: _evaluate_nodes(nodes, scene, params, config, False))
+    return _evaluate_nodes(nodes, scene, params, config, None)
+
+
+def _evaluate_nodes(nodes, scene, params, config, terrain_on):
     dt = nodes.dtype
     p = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dt), params)
     pts = _rows(nodes, config)                                       # 3 x [M]
@@ -534,7 +556,7 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
     seg = [v - u for u, v in zip(a, b)]
     seg_len = safe_norm_rows(seg)
     horiz = safe_norm_rows(seg[:2])
-    clear, pclear = chain_clearance(pts, scene)                      # [M-1], [M]
+    clear, pclear = chain_clearance(pts, scene, terrain_on)          # [M-1], [M]
     safety = scene.safety_radius.astype(dt)
     lower = scene.lower.astype(dt)
     upper = scene.upper.astype(dt)
@@ -611,8 +633,8 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
         amsl = heights(poly[:, 2], z)
         above = jax.lax.cond(
             scene.agl,
-            lambda: heights(poly[:, 2] - ground_rows(scene, poly[:, 0], poly[:, 1]),
-                            z - ground_rows(scene, pts[0], pts[1])),
+            lambda: heights(poly[:, 2] - ground_rows(scene, poly[:, 0], poly[:, 1], terrain_on),
+                            z - ground_rows(scene, pts[0], pts[1], terrain_on)),
             lambda: tuple(jnp.zeros((), dt) for _ in range(3)))
         altitude, band, band_m = (jnp.where(scene.agl, g, a) for a, g in zip(amsl, above))
         # pitch (5.4): mu_t = atan2(|dz|, |dxy|) <= max_pitch  <=>  |dz| <= tan(max_pitch) |dxy|
