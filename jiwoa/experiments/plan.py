@@ -38,7 +38,7 @@ from jiwoa.uav.scene import (Scene, SceneError, host_clearance, host_ground, par
 
 __all__ = ["PlanStudy", "FlightStudy", "TaskSettings", "load_plan", "parse_plan", "run_plan",
            "PlanConfigError", "PAPER_KEYS", "GRID_ASTAR", "is_grid_astar", "label", "count_steps",
-           "flight_steps", "summarise", "random_tasks", "check_plan_export"]
+           "flight_steps", "summarise", "random_tasks", "check_plan_export", "prefetch_plan"]
 
 _FIELDS = PathTerms._fields
 TASK_ARRAYS = ("waypoints", "samples", "feasible", "cost", "length")  # DIR/tasks.npz
@@ -155,12 +155,13 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
                             dtype=np.float64 if study.dtype == "float64" else np.float32)
         fp = study.fingerprint(planning_only=True)
         results: dict[str, planning.PlanResult] = {}
+        todo = _planner_jobs(study, scene, out, force)
+        for job in todo.values():   # compile ahead: planner k + 1 while planner k plans
+            if job is not None:
+                job.prefetch()
         for name in study.algorithms:
             path = cells.cell_path(out, name)
-            level = (grid_plan.astar_level(study.compile) if is_grid_astar(name) else
-                     planning.plan_level(study.compile, study.num_trials, study.num_steps,
-                                         study.population_size, study.path_config))
-            res = None if force else _load(path, name, fp, level)
+            res = None if name in todo else _load(path, name, fp, _level(study, name))
             if progress:
                 progress(name + (" (resumed)" if res is not None else ""))
             if res is None:
@@ -170,12 +171,7 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
                                               margin=study.astar_margin, dtype=study.dtype,
                                               compile=study.compile)
                 else:
-                    res = planning.plan(name, scene, config=study.path_config,
-                                        cost=study.cost_params,
-                                        population_size=study.population_size,
-                                        num_steps=study.num_steps, num_trials=study.num_trials,
-                                        seed=study.seed, dtype=study.dtype,
-                                        compile=study.compile, refine=study.refine)
+                    res = todo[name].run()
                 _save(path, res, fp)
             results[name] = res
         opt = None
@@ -205,6 +201,41 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
                 hover_speed=study.flight.speed if study.flight is not None else 5.0)
     elapsed = time.perf_counter() - started
     return write_outputs(study, scene, results, opt, tasks, out, elapsed, flights)
+
+
+def _level(study: PlanStudy, name: str) -> int:
+    return (grid_plan.astar_level(study.compile) if is_grid_astar(name) else
+            planning.plan_level(study.compile, study.num_trials, study.num_steps,
+                                study.population_size, study.path_config))
+
+
+def _planner_jobs(study: PlanStudy, scene: Scene, out: Path, force: bool) -> dict:
+    """``{name: PlanJob, or None for grid A*}`` of every planner a run into ``out`` computes
+    (the ones without a finished cell of this config and level)."""
+    fp = study.fingerprint(planning_only=True)
+    jobs = {}
+    for name in study.algorithms:
+        if not force and _load(cells.cell_path(out, name), name, fp,
+                               _level(study, name)) is not None:
+            continue
+        jobs[name] = None if is_grid_astar(name) else planning.plan_job(
+            name, scene, config=study.path_config, cost=study.cost_params,
+            population_size=study.population_size, num_steps=study.num_steps,
+            num_trials=study.num_trials, seed=study.seed, dtype=study.dtype,
+            compile=study.compile, refine=study.refine)
+    return jobs
+
+
+def prefetch_plan(study: PlanStudy, out: str | Path, *, force: bool = False) -> None:
+    """Queue the programs of every population planner of ``study`` that a run into ``out``
+    would compute on the background compiler (:mod:`jiwoa.pipeline`; `jiwoa reproduce` queues
+    every study's at its start)."""
+    with jax.enable_x64(study.dtype == "float64"):
+        scene = parse_scene(study.scene_raw, f"{study.source}: [scene]",
+                            dtype=np.float64 if study.dtype == "float64" else np.float32)
+        for job in _planner_jobs(study, scene, Path(out), force).values():
+            if job is not None:
+                job.prefetch()
 
 
 def flight_steps(study: PlanStudy, names) -> list[str]:

@@ -33,7 +33,7 @@ from jiwoa import algorithms, plotting, problems, report
 from jiwoa.experiments.bench import prefetch_experiment, run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
 from jiwoa.experiments.plan import count_steps as plan_steps
-from jiwoa.experiments.plan import load_plan, run_plan
+from jiwoa.experiments.plan import load_plan, prefetch_plan, run_plan
 from jiwoa.experiments.study import Arm
 from jiwoa.experiments.sweeps import sweep_params
 
@@ -251,6 +251,8 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
     for name, config in configs.items():   # every study's programs, queued in order: the
         if config is not None:             # background compiler keeps one program ahead
             prefetch_experiment(config, out / name, force=force)
+    for name in PLANS if settings.plans is None else settings.plans:
+        prefetch_plan(_plan_study(name, settings), out / name, force=force)
     for name, config in configs.items():
         if config is None:
             continue

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jiwoa import algorithms, compilation, core, sharding
+from jiwoa import algorithms, compilation, core, pipeline, sharding
 from jiwoa.keys import check_num_trials, sharded_trial_keys, trial_keys
 from jiwoa.uav.grid_plan import astar_grid_shape, astar_spacing, occupancy, plan_astar
 from jiwoa.uav.path import (CostParams, PathConfig, PathData, PathTerms, decode, evaluate,
@@ -41,7 +41,8 @@ from jiwoa.uav.plan_result import PlanResult
 from jiwoa.uav.refine import RefineConfig, check_refine, refine_trial
 from jiwoa.uav.scene import Scene, SceneError, check_endpoint
 
-__all__ = ["PlanResult", "plan", "plan_astar", "plan_tasks", "TasksResult", "occupancy",
+__all__ = ["PlanResult", "PlanJob", "plan", "plan_job", "plan_astar", "plan_tasks",
+           "TasksResult", "occupancy",
            "astar_grid_shape", "astar_spacing"]
 
 
@@ -98,6 +99,61 @@ def _options(name: str, options: dict) -> dict:
     return out
 
 
+class PlanJob(NamedTuple):
+    """One planner's batch, ready to compile and run (:func:`plan_job`): :meth:`prefetch`
+    queues its program on the background compiler (:mod:`jiwoa.pipeline`), :meth:`run`
+    compiles it (or takes the one compiled ahead, or shared by an earlier scene of the same
+    sizes) and plans."""
+
+    algorithm: str
+    scene: Scene
+    level: int
+    static_args: tuple
+    args: tuple
+    num_trials: int
+    refine: Any
+
+    def _program_args(self):
+        optimizer, config, refine = self.static_args
+        keys, problem, params = self.args
+        return (optimizer, keys, problem, params, config, refine)
+
+    def prefetch(self) -> None:
+        pipeline.prefetch(plan_program, self.level, *self._program_args(),
+                          label=f"plan {self.algorithm}")
+
+    def run(self) -> PlanResult:
+        compiled, info = pipeline.compile(plan_program, self.level, *self._program_args(),
+                                          label=f"plan {self.algorithm}")
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(compiled(*self.args))
+        run_s = time.perf_counter() - t0
+        nodes, curves, terms, pts, accepted = sharding.take(out, self.num_trials)
+        res = _result(self.algorithm, self.scene, nodes, curves, terms, pts,
+                      np.ones(self.num_trials, dtype=bool), info, run_s)
+        return res if self.refine is None else res._replace(
+            refined=np.asarray(accepted, dtype=bool))
+
+
+def plan_job(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
+             cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
+             num_trials: int = 50, seed: int = 0, dtype: Any = None, compile: str = "auto",
+             refine: RefineConfig | None = None, **options) -> PlanJob:
+    """Validate a population planner's batch and build its program's arguments (:func:`plan`;
+    not grid A*), compiling nothing: bad input raises here."""
+    compilation.check_mode(compile)
+    refine = check_refine(refine)
+    spec = algorithms.get(algorithm)
+    optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
+    problem = path_problem(scene, config, cost)
+    keys = sharded_trial_keys(seed, check_num_trials(num_trials))  # over every device, padded
+    problem, params = core.prepare(optimizer, problem, params, dtype)
+    level = compilation.choose_level(compile, "plan", plan_work(keys.shape[0], num_steps,
+                                                                population_size, config))
+    return PlanJob(algorithm, scene, level, (optimizer, config, refine), (keys, problem, params),
+                   num_trials, refine)
+
+
 def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
          cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
          num_trials: int = 50, seed: int = 0, dtype: Any = None, compile: str = "auto",
@@ -109,28 +165,16 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
     :class:`jiwoa.uav.refine.RefineConfig` polishes every trial's best path by a gradient
     method on the same cost inside the same compiled program, keeping it only if it stays
     feasible and gets cheaper (``PlanResult.refined`` says where it was kept); grid A* ignores
-    it."""
+    it. The program is shared within the process (:mod:`jiwoa.pipeline`): a second scene of
+    the same sizes reuses it."""
     compilation.check_mode(compile)
-    refine = check_refine(refine)
     if algorithm in ("astar", "grid_astar"):
+        check_refine(refine)
         return plan_astar(scene, config=config, cost=cost, dtype=dtype, compile=compile,
                           **options)
-    spec = algorithms.get(algorithm)
-    optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
-    problem = path_problem(scene, config, cost)
-    keys = sharded_trial_keys(seed, check_num_trials(num_trials))  # over every device, padded
-    problem, params = core.prepare(optimizer, problem, params, dtype)
-    level = compilation.choose_level(compile, "plan", plan_work(keys.shape[0], num_steps,
-                                                                population_size, config))
-    compiled, info = plan_program.compile(level, optimizer, keys, problem, params, config,
-                                          refine, label=f"plan {algorithm}")
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(compiled(keys, problem, params))
-    run_s = time.perf_counter() - t0
-    nodes, curves, terms, pts, accepted = sharding.take(out, num_trials)
-    res = _result(algorithm, scene, nodes, curves, terms, pts,
-                  np.ones(num_trials, dtype=bool), info, run_s)
-    return res if refine is None else res._replace(refined=np.asarray(accepted, dtype=bool))
+    return plan_job(algorithm, scene, config=config, cost=cost, population_size=population_size,
+                    num_steps=num_steps, num_trials=num_trials, seed=seed, dtype=dtype,
+                    compile=compile, refine=refine, **options).run()
 
 
 def _result(name, scene, nodes, curves, terms, pts, found, info, run_s):
@@ -243,8 +287,8 @@ def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfi
     s, g = jnp.asarray(starts, dt), jnp.asarray(goals, dt)
     level = compilation.choose_level(compile, "plan", plan_work(
         len(starts) * keys.shape[0], num_steps, population_size, config))
-    compiled, info = tasks_program.compile(level, optimizer, keys, problem, params, config, s, g,
-                                           label=f"{len(starts)} tasks")
+    compiled, info = pipeline.compile(tasks_program, level, optimizer, keys, problem, params,
+                                      config, s, g, label=f"{len(starts)} tasks")
     t0 = time.perf_counter()
     best, terms, nodes, pts = jax.block_until_ready(compiled(keys, problem, params, s, g))
     run_s = time.perf_counter() - t0
