@@ -2,6 +2,7 @@
 
     python benchmarks/compare_plans.py --base /path/to/other/tree [--trials 10] [--tasks 3]
     python benchmarks/compare_plans.py --base 7e5ad97        # a revision of this repository
+    python benchmarks/compare_plans.py --base 7e5ad97 --rounds 2   # base, this, this, base
 
 Runs, in one child process per tree (``PYTHONPATH`` = the tree, no persistent compilation
 cache), :func:`jiwoa.uav.planning.plan` for every planner of the four shipped plan files
@@ -16,8 +17,9 @@ difference), each tree's compile and run seconds, and the XLA programs each buil
 every eager operation's first call; "build s" sums their durations). A base given as a rev
 is extracted with ``git archive`` to a temporary folder (the working tree is not touched).
 
-The trees run one after the other on a shared machine: read the seconds as indications, the
-bit-identity and the program counts as facts. Exit status 1 when anything differs.
+The trees run one after the other on a shared machine (``--rounds``: several child processes
+per tree in alternating order, each row's fastest seconds): read the seconds as indications,
+the bit-identity and the program counts as facts. Exit status 1 when anything differs.
 """
 
 from __future__ import annotations
@@ -147,6 +149,24 @@ def _run(tree: Path, out: Path, args) -> dict:
     return data
 
 
+def _fastest(rounds: list[dict]) -> dict:
+    """The first round's arrays and totals, each row's seconds the smallest over the rounds."""
+    out = dict(rounds[0])
+    rows = []
+    for i, row in enumerate(rounds[0]["rows"]):
+        row = dict(row)
+        for k in ("compile_s", "run_s", "wall_s"):
+            row[k] = min(r["rows"][i][k] for r in rounds)
+        rows.append(row)
+    out["rows"] = rows
+    return out
+
+
+def _same_arrays(a: dict, b: dict) -> bool:
+    x, y = a["arrays"], b["arrays"]
+    return x.keys() == y.keys() and all(x[k].tobytes() == y[k].tobytes() for k in x)
+
+
 def _digest(a: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:12]
 
@@ -178,6 +198,8 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--tasks", type=int, default=3, help="warehouse pick tasks (0: none)")
     ap.add_argument("--task-trials", type=int, default=10)
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="child processes per tree, in alternating order (seconds: fastest)")
     ap.add_argument("--studies", nargs="+", default=list(STUDIES))
     ap.add_argument("--algorithms", nargs="*", default=None,
                     help="only these planners (astar for grid A*)")
@@ -191,8 +213,14 @@ def main() -> int:
         base_tree = _tree(args.base, tmp)
         print(f"base: {base_tree}\nthis: {HERE}\n{args.trials} trials per planner, "
               f"{args.tasks} warehouse tasks x {args.task_trials} trials", flush=True)
-        base = _run(base_tree, tmp / "run-base", args)
-        new = _run(HERE, tmp / "run-this", args)
+        runs = {"base": [], "this": []}
+        for r in range(args.rounds):      # alternating order: base, this, this, base, ...
+            order = ("base", "this") if r % 2 == 0 else ("this", "base")
+            for label in order:
+                tree = base_tree if label == "base" else HERE
+                runs[label].append(_run(tree, tmp / f"run-{label}-{r}", args))
+        base, new = _fastest(runs["base"]), _fastest(runs["this"])
+        same_over_rounds = all(_same_arrays(runs[k][0], d) for k in runs for d in runs[k][1:])
     head = (f"{'scene/planner':<24} {'waypoints':>9} {'terms':>6} {'sha256':>12} "
             f"{'compile s':>13} {'run s':>13} {'XLA builds':>11}")
     print("\n" + head + "\n" + "-" * len(head))
@@ -214,6 +242,11 @@ def main() -> int:
         print(f"{label}: {d['builds']} XLA builds ({d['build_s']:.1f} s building), "
               f"compile {sum(r['compile_s'] for r in rows):.1f} s, run "
               f"{sum(r['run_s'] for r in rows):.1f} s, child process {d['total_s']:.1f} s")
+    if args.rounds > 1:
+        print(f"{args.rounds} rounds in alternating order: the seconds are each row's fastest "
+              f"round; every round's arrays {'the same' if same_over_rounds else 'DIFFER'} "
+              "within each tree")
+        ok &= same_over_rounds
     print("every plan bit for bit the same" if ok else "SOME PLANS DIFFER")
     return 0 if ok else 1
 
