@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from jax.experimental.compilation_cache import compilation_cache as cc
 
-from jiwoa import algorithms, compilation, core, problems, program_key, program_store
+from jiwoa import algorithms, compilation, core, pipeline, problems, program_key, program_store
 from jiwoa.keys import sharded_trial_keys
 from jiwoa.problems import functions
 from jiwoa.uav import planning
@@ -169,8 +169,10 @@ def store(tmp_path, monkeypatch):
 
 
 def _as_new_process():
-    """Forget every in-memory program: the next compile reads the stores on disk."""
+    """Forget every in-memory program (the store's, the programs jiwoa.pipeline shares within a
+    process, JAX's): the next compile reads the stores on disk."""
     program_store.forget()
+    pipeline.clear()
     jax.clear_caches()
 
 
