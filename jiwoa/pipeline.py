@@ -17,10 +17,16 @@ queued inside ``jax.enable_x64(True)`` is traced with it on in the compiler thre
 
 ``JIWOA_PREFETCH=0`` turns the background thread off (programs then compile when needed, on the
 calling thread; the sharing within the process stays).
+
+:func:`cancel` drops every queued program and waits for the one being compiled, so nothing
+compiles behind a caller's back after it: a study that fails or is interrupted cancels, and so
+does :func:`clear` and the interpreter's exit (a daemon thread still inside XLA's compiler when
+Python tears down can crash the process).
 """
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import os
 import queue
@@ -33,7 +39,7 @@ import numpy as np
 
 from jiwoa import compilation
 
-__all__ = ["compile", "prefetch", "enabled", "clear", "stats"]
+__all__ = ["compile", "prefetch", "enabled", "cancel", "clear", "stats"]
 
 _OFF = ("0", "off", "no", "false")
 
@@ -50,7 +56,7 @@ class _Entry:
     args: tuple
     label: str
     x64: bool
-    state: str = "queued"  # queued -> running -> done
+    state: str = "queued"  # queued -> running -> done, or queued -> cancelled
     result: Any = None
     error: BaseException | None = None
     done: threading.Event = dataclasses.field(default_factory=threading.Event)
@@ -61,7 +67,7 @@ _lock = threading.Lock()
 _entries: dict[Any, _Entry] = {}
 _queue: "queue.Queue[_Entry]" = queue.Queue()
 _worker: threading.Thread | None = None
-_stats = {"compiled": 0, "shared": 0, "ahead": 0, "waited_s": 0.0}
+_stats = {"compiled": 0, "shared": 0, "ahead": 0, "waited_s": 0.0, "cancelled": 0}
 
 
 def _aval(leaf: Any) -> tuple:
@@ -143,7 +149,7 @@ def compile(program: compilation.Program, level: int, *args, label: str | None =
     then the wait); one still queued is compiled here."""
     entry, _ = _entry(program, level, args, label)
     with _lock:
-        mine = entry.state == "queued"
+        mine = entry.state in ("queued", "cancelled")
         if mine:
             entry.state = "running"
         first_use = not entry.used
@@ -173,10 +179,30 @@ def compile(program: compilation.Program, level: int, *args, label: str | None =
     return compiled, dataclasses.replace(info, seconds=0.0, source="shared")
 
 
+def cancel() -> int:
+    """Drop every program still queued for the background compiler (a later :func:`compile`
+    of one compiles it on the calling thread) and wait for the one it is compiling; returns
+    how many were dropped."""
+    with _lock:
+        dropped = [k for k, e in _entries.items() if e.state == "queued"]
+        running = [e for e in _entries.values() if e.state == "running"]
+        for k in dropped:
+            _entries.pop(k).state = "cancelled"
+        _stats["cancelled"] += len(dropped)
+    for entry in running:
+        entry.done.wait()
+    return len(dropped)
+
+
 def clear() -> None:
-    """Forget every program compiled in this process (tests; frees their executables)."""
+    """Cancel what is queued (:func:`cancel`) and forget every program compiled in this
+    process (tests; frees their executables)."""
+    cancel()
     with _lock:
         _entries.clear()
+
+
+atexit.register(cancel)
 
 
 def stats() -> dict:

@@ -8,6 +8,10 @@ os.environ.setdefault("XLA_FLAGS", "")
 # the CLI keeps compiled programs on disk by default: the tests (and the CLI processes they
 # start) use a folder of their own, never the user's cache
 os.environ["JIWOA_CACHE_DIR"] = tempfile.mkdtemp(prefix="jiwoa-test-cache-")
+# no background compiler: each pytest-xdist worker already has a core of its own, and a
+# program compiled ahead for one test's study would compile behind the next tests' backs
+# (tests/test_pipeline.py turns it on where it is the subject)
+os.environ["JIWOA_PREFETCH"] = "0"
 
 import jax  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402

@@ -19,7 +19,7 @@ from typing import Callable
 import jax
 import numpy as np
 
-from jiwoa import algorithms, analysis, compilation, plotting, problems, report
+from jiwoa import algorithms, analysis, compilation, pipeline, plotting, problems, report
 from jiwoa.experiments import tables
 from jiwoa.experiments.cells import cell_path, read_cell, write_cell
 from jiwoa.experiments.config import ExperimentConfig
@@ -84,7 +84,11 @@ def run_experiment(config: ExperimentConfig, out: str | Path, *, force: bool = F
     so the next arm's program compiles while the current one runs.
     """
     with jax.enable_x64(config.dtype == "float64" or bool(jax.config.jax_enable_x64)):
-        return _run_experiment(config, out, force=force, progress=progress)
+        try:
+            return _run_experiment(config, out, force=force, progress=progress)
+        except BaseException:   # a failed or interrupted study leaves nothing compiling
+            pipeline.cancel()
+            raise
 
 
 def prefetch_experiment(config: ExperimentConfig, out: str | Path, *,

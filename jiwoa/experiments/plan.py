@@ -23,6 +23,7 @@ from typing import Callable, Sequence
 import jax
 import numpy as np
 
+from jiwoa import pipeline
 from jiwoa.dynamics import feasibility
 from jiwoa.experiments import cells
 from jiwoa.experiments.plan_config import (GRID_ASTAR, PAPER_KEYS, FlightStudy, PlanConfigError,
@@ -145,6 +146,15 @@ def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
     written to ``out/export/`` for each planner's chosen (best feasible) path, thinned within
     ``export_tolerance`` metres; checked before anything is planned.
     """
+    try:
+        return _run_plan(study, out, force=force, progress=progress, export=export,
+                         export_tolerance=export_tolerance)
+    except BaseException:   # a failed or interrupted study leaves nothing compiling
+        pipeline.cancel()
+        raise
+
+
+def _run_plan(study, out, *, force, progress, export, export_tolerance) -> Path:
     formats, origin = (None, None) if export is None else check_plan_export(
         study, export, export_tolerance)
     out = Path(out)

@@ -29,7 +29,7 @@ import jax
 import numpy as np
 from scipy import stats
 
-from jiwoa import algorithms, plotting, problems, report
+from jiwoa import algorithms, pipeline, plotting, problems, report
 from jiwoa.experiments.bench import prefetch_experiment, run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
 from jiwoa.experiments.plan import count_steps as plan_steps
@@ -243,6 +243,14 @@ def reproduce(out: str | Path, settings: Settings = Settings(),
     """Run every experiment and the sweep; write ``out/REPORT.md`` and ``out/results.json``.
 
     A rerun into the same ``out`` resumes every finished group; ``force`` recomputes them."""
+    try:
+        return _reproduce(out, settings, progress, force=force)
+    except BaseException:   # a failed or interrupted run leaves nothing compiling
+        pipeline.cancel()
+        raise
+
+
+def _reproduce(out, settings, progress, *, force) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
