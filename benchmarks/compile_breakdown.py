@@ -72,13 +72,11 @@ def main():
     names = problems.PAPER_FUNCTIONS
     opt, params = jiwoa.algorithms.get("iwoa").build(30, 500, diagnostics=False)
     _, params = core.prepare(opt, problems.get(names[0]), params, "float32")
-    groups = problems.group_by_dimension(names)
-    stacked = tuple(len(g) > 1 for g in groups)
-    plist = tuple(problems.stack(g).with_dtype(np.float32) if len(g) > 1
-                  else core.prepare(opt, problems.get(g[0]), params, "float32")[0]
-                  for g in groups)
+    layout = study.layout_for(names)
+    calls = study.family_calls(names, layout)
+    stacks = study.family_stacks(calls[0], np.float32, layout)
     rows.append(measure("iwoa, Table 4.2 arm (F1-F9)", study.run_problems_program,
-                        (opt, stacked, keys, plist, params)))
+                        (opt, study.family_padding(calls, layout), keys, stacks, params)))
 
     # path planner
     from jiwoa.experiments.plan import load_plan

@@ -15,28 +15,50 @@ POP, STEPS, TRIALS = 10, 40, 3
 
 def test_family_calls_lay_out_the_shipped_studies():
     table42 = problems.names(shifted=False)
-    assert study.family_calls(table42) == [(("F1", "F2", "F3", "F4", "F5", "F6"), ("F7",),
-                                            ("F8",), ("F9",))]
     shifted = problems.SHIFTED_FUNCTIONS + problems.ROTATED_FUNCTIONS
-    assert study.family_calls(shifted) == [(problems.SHIFTED_FUNCTIONS, (), (), ()),
-                                           (problems.ROTATED_FUNCTIONS, (), (), ())]
-    assert len(study.family_calls(table42 + shifted)) == 3
-    assert study.family_calls(("F8", "F2r")) == [(("F2r",), (), ("F8",), ())]
+    every = study.layout_for(table42, shifted)          # jiwoa reproduce: one layout for all
+    assert [(f.num_dims, f.slots) for f in every] == [(30, 6), (2, 1), (3, 1), (4, 1)]
+    assert every[0].members == problems.family_members(30) and len(every[0].members) == 18
+    assert study.family_calls(table42, every) == [(("F1", "F2", "F3", "F4", "F5", "F6"),
+                                                   ("F7",), ("F8",), ("F9",))]
+    assert study.family_calls(shifted, every) == [(problems.SHIFTED_FUNCTIONS, (), (), ()),
+                                                  (problems.ROTATED_FUNCTIONS, (), (), ())]
+    assert len(study.family_calls(table42 + shifted, every)) == 3
+    assert study.family_calls(("F8", "F2r"), every) == [(("F2r",), (), ("F8",), ())]
+    # alone, a study's layout holds its own functions only
+    assert study.family_calls(table42) == study.family_calls(table42, every)
+    assert study.family_calls(shifted) == [(problems.SHIFTED_FUNCTIONS,),
+                                           (problems.ROTATED_FUNCTIONS,)]
+    assert study.family_calls(("F8", "F2r")) == [(("F2r",), ("F8",))]
+    assert study.layout_for(("F1",)) == (study.Family(30, 1, ("F1",)),)
+    with pytest.raises(ValueError, match="not in the layout"):
+        study.family_calls(("F1", "F7"), study.layout_for(("F1",)))
+    with pytest.raises(ValueError, match="at least one problem"):
+        study.layout_for(())
 
 
 def test_stack_slots_and_padding():
     st = problems.stack(("F3s", "F5r"), slots=6)
     assert st.lower.shape == (6, 30) and st.name == "family_30d"
     np.testing.assert_array_equal(st.data.active, [True, True] + [False] * 4)
-    np.testing.assert_array_equal(st.data.index[:2], [2, 4])
+    every = problems.family_members(30)
+    np.testing.assert_array_equal(st.data.index[:2], [every.index("F3s"), every.index("F5r")])
     np.testing.assert_array_equal(st.data.variant[:2], [1, 2])
     assert problems.stack((), 1, num_dims=2).data.active.tolist() == [False]
-    # one fitness object per dimension: every stack of a shape is the same pytree structure
+    # one fitness object per dimension and members: every such stack of a shape is the same
+    # pytree structure
     assert problems.stack(("F1",), 6).fitness is problems.stack(("F2r",), 6).fitness
+    few = problems.stack(("F5r",), 2, members=("F5r", "F3s"))
+    assert few.data.index[0] == 1 and few.fitness is problems.family_fitness(30, ("F3s", "F5r"))
+    assert few.fitness is not st.fitness
     with pytest.raises(ValueError, match="one dimension"):
         problems.stack(("F1", "F7"))
     with pytest.raises(ValueError, match="slots must be"):
         problems.stack(("F1", "F2"), slots=1)
+    with pytest.raises(ValueError, match="members must hold"):
+        problems.stack(("F1", "F2"), members=("F1",))
+    with pytest.raises(ValueError, match="non-empty subset"):
+        problems.stack(("F1",), members=("F1", "F7"))
     with pytest.raises(ValueError, match="no built-in function has 5 dimensions"):
         problems.family_fitness(5)
 
@@ -68,7 +90,9 @@ def test_family_slots_evaluate_each_function(dtype):
 
 def _final(optimizer, params, stacks):
     keys = sharded_trial_keys(4, TRIALS)
-    outs = study.run_problems_program(compilation.FAST_LEVEL, optimizer, keys, stacks, params)
+    padded = (True,) * len(stacks)
+    outs = study.run_problems_program(compilation.FAST_LEVEL, optimizer, padded, keys, stacks,
+                                      params)
     return [np.asarray(o[0].best_fitness) for o in outs], [np.asarray(o[1].curve) for o in outs]
 
 
@@ -84,7 +108,8 @@ def test_whale_variants_as_data_give_their_static_numbers(name, options):
     optimizer, params = spec.build(POP, STEPS, diagnostics=False, **options)
     names = ("F1", "F4s", "F8")
     params = study.validated_params(optimizer, names, params, np.float32)
-    stacks = study.family_stacks(study.family_calls(names)[0], np.float32)
+    layout = study.layout_for(names)
+    stacks = study.family_stacks(study.family_calls(names, layout)[0], np.float32, layout)
     shared, shared_params = spec.shared_form(optimizer, params)
     assert shared.name == "whale" and shared.config.weight == "data"
     static = _final(optimizer, params, stacks)
@@ -113,13 +138,21 @@ def test_one_program_serves_every_variant_and_function_of_a_shape():
     pipeline.clear()
     kw = dict(num_trials=TRIALS, num_steps=STEPS, population_size=POP, seed=1,
               compile="fast")
-    study.run_arm(study.Arm("IWOA", "iwoa"), ("F2", "F7"), **kw)
+    sets = [("F2", "F7"), ("F2s", "F7"), ("F1r", "F3", "F5s", "F7")]
+    layout = study.layout_for(*sets)     # as jiwoa reproduce lays out its studies
+    first = study.run_arm(study.Arm("IWOA", "iwoa"), sets[0], layout=layout, shared=True, **kw)
     before = compilation.compile_count()
     for arm in (study.Arm("fixed", "iwoa", {"weight": "fixed"}),
                 study.Arm("linear", "iwoa", {"weight": "linear"})):
-        study.run_arm(arm, ("F2s", "F7"), **kw)            # another function, the same shapes
-        study.run_arm(arm, ("F1r", "F3", "F5s", "F7"), **kw)
+        for names in sets[1:]:          # other functions, the same shapes and layout
+            study.run_arm(arm, names, layout=layout, shared=True, **kw)
     assert compilation.compile_count() == before
+    # the numbers depend on neither the layout nor the shared form: alone (its own program,
+    # without padding, the static IWOA) the same bits
+    alone = study.run_arm(study.Arm("IWOA", "iwoa"), sets[0], **kw)
+    for a, b in zip(first, alone):
+        np.testing.assert_array_equal(a.final, b.final)
+        np.testing.assert_array_equal(a.curves, b.curves)
 
 
 def test_padding_slots_run_nothing_and_cells_are_those_of_lone_runs():
@@ -128,9 +161,10 @@ def test_padding_slots_run_nothing_and_cells_are_those_of_lone_runs():
     assert [c.problem for c in cells] == ["F9", "F2s"]
     optimizer, params = algorithms.get("pso").build(POP, STEPS)
     params = study.validated_params(optimizer, ("F9",), params, None)
-    stacks = study.family_stacks(study.family_calls(("F9",))[0], np.float32)
+    layout = study.layout_for(("F9", "F2s"))
+    stacks = study.family_stacks(study.family_calls(("F9",), layout)[0], np.float32, layout)
     finals, curves = _final(optimizer, params, stacks)
-    assert all(np.all(f == 0) for f in finals[:3])          # the empty families: zeros
+    assert len(finals) == 2 and np.all(finals[0] == 0)     # the empty 30-D family: zeros
     lone = core.run_batch_program(compilation.FAST_LEVEL, optimizer, sharded_trial_keys(2, TRIALS),
                                   core.prepare(optimizer, problems.get("F9"), params)[0], params)
     np.testing.assert_allclose(cells[0].final, np.asarray(lone[0].best_fitness), rtol=1e-5)

@@ -23,10 +23,10 @@ from jiwoa import algorithms, analysis, compilation, pipeline, plotting, problem
 from jiwoa.experiments import tables
 from jiwoa.experiments.cells import cell_path, read_cell, write_cell
 from jiwoa.experiments.config import ExperimentConfig
-from jiwoa.experiments.study import Cell, arm_job, arm_level
+from jiwoa.experiments.study import Cell, Family, arm_job, arm_level
 from jiwoa.stopping import STOP_REASONS
 
-__all__ = ["run_experiment", "prefetch_experiment"]
+__all__ = ["run_experiment", "prefetch_experiment", "shared_arms"]
 
 # jiwoa algorithm name -> column of the paper's Table 4.2
 # the column of an algorithm in the paper's tables is its spec's label (IWOA, A*, ...)
@@ -76,36 +76,55 @@ def _load_cells(path: Path, label: str, fingerprint: str, level: int) -> list[Ce
 
 
 def run_experiment(config: ExperimentConfig, out: str | Path, *, force: bool = False,
-                   progress: Callable[[str, bool], None] | None = None) -> Path:
+                   progress: Callable[[str, bool], None] | None = None,
+                   layout: tuple[Family, ...] | None = None,
+                   shared: bool | None = None) -> Path:
     """Run (or resume) ``config``; write every output into ``out``; return REPORT.md's path.
 
     A float64 experiment runs inside ``jax.enable_x64(True)``, whatever the process default.
     Every arm that has to run is queued on the background compiler first (:mod:`jiwoa.pipeline`),
-    so the next arm's program compiles while the current one runs.
+    so the next arm's program compiles while the current one runs. ``layout``: the family
+    layout of every arm's program (:func:`jiwoa.experiments.study.layout_for`; default that of
+    the config's functions); ``shared``: compile every arm's shared form (True), none (False)
+    or, by default, those of :func:`shared_arms`. Neither changes the numbers.
     """
     with jax.enable_x64(config.dtype == "float64" or bool(jax.config.jax_enable_x64)):
         try:
-            return _run_experiment(config, out, force=force, progress=progress)
+            return _run_experiment(config, out, force=force, progress=progress,
+                                   layout=layout, shared=shared)
         except BaseException:   # a failed or interrupted study leaves nothing compiling
             pipeline.cancel()
             raise
 
 
 def prefetch_experiment(config: ExperimentConfig, out: str | Path, *,
-                        force: bool = False) -> None:
+                        force: bool = False, layout: tuple[Family, ...] | None = None,
+                        shared: bool | None = None) -> None:
     """Queue the programs of every arm of ``config`` that a run into ``out`` would compute (not
     the resumed ones) on the background compiler; validates the arms on the way."""
     with jax.enable_x64(config.dtype == "float64" or bool(jax.config.jax_enable_x64)):
-        for _, _, found, job in _arm_plan(config, Path(out), force):
+        for _, _, found, job in _arm_plan(config, Path(out), force, layout, shared):
             if found is None:
                 job.prefetch()
 
 
-def _arm_plan(config, out: Path, force: bool):
+def shared_arms(config: ExperimentConfig) -> frozenset[str]:
+    """Labels of the arms of ``config`` whose algorithm's shared form (variants as data) is
+    that of another arm: they compile one program between them."""
+    forms: dict = {}
+    for arm in config.arms:
+        optimizer, params = arm.build(config.population_size, config.num_steps)
+        form = algorithms.get(arm.algorithm).shared_form(optimizer, params)[0]
+        forms.setdefault(form, []).append(arm.label)
+    return frozenset(label for labels in forms.values() if len(labels) > 1 for label in labels)
+
+
+def _arm_plan(config, out: Path, force: bool, layout=None, shared=None):
     """``[(arm, cell path, resumed cells or None, job)]`` in the config's order: an arm whose
     cells an earlier run left (same fingerprint and level) is resumed, the others get an
     :class:`jiwoa.experiments.study.ArmJob` (validated, nothing compiled)."""
     fingerprint = config.fingerprint()
+    together = shared_arms(config) if shared is None else None
     rows = []
     for arm in config.arms:
         path = cell_path(out, arm.label)
@@ -116,19 +135,20 @@ def _arm_plan(config, out: Path, force: bool):
         job = None if found is not None else arm_job(
             arm, config.functions, num_trials=config.num_trials, num_steps=config.num_steps,
             population_size=config.population_size, seed=config.seed, dtype=config.dtype,
-            compile=config.compile, stop=config.stop_rules())
+            compile=config.compile, stop=config.stop_rules(), layout=layout,
+            shared=bool(shared) if together is None else arm.label in together)
         rows.append((arm, path, found, job))
     return rows
 
 
-def _run_experiment(config, out, *, force, progress):
+def _run_experiment(config, out, *, force, progress, layout, shared):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fingerprint = config.fingerprint()
     started = time.perf_counter()
     cells: dict[tuple[str, str], Cell] = {}
     resumed = 0
-    plan = _arm_plan(config, out, force)
+    plan = _arm_plan(config, out, force, layout, shared)
     for _, _, found, job in plan:   # compile ahead: arm k + 1's program while arm k runs
         if found is None:
             job.prefetch()

@@ -34,7 +34,7 @@ from jiwoa.experiments.bench import prefetch_experiment, run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
 from jiwoa.experiments.plan import count_steps as plan_steps
 from jiwoa.experiments.plan import load_plan, prefetch_plan, run_plan
-from jiwoa.experiments.study import Arm
+from jiwoa.experiments.study import Arm, layout_for
 from jiwoa.experiments.sweeps import sweep_params
 
 __all__ = ["Settings", "reproduce", "CONFIG_DIR", "EXPERIMENTS"]
@@ -256,15 +256,21 @@ def _reproduce(out, settings, progress, *, force) -> Path:
     started = time.perf_counter()
     sections, ran = [], {}
     configs = {name: _configure(name, settings) for name in EXPERIMENTS}
+    # one family layout for every study and every whale arm in its shared form, so that
+    # studies of the same algorithm and shapes run one program (Table 4.2's, Table 4.1's, the
+    # shifted study's and the coefficient study's)
+    ran_configs = [c for c in configs.values() if c is not None]
+    layout = layout_for(*(c.functions for c in ran_configs)) if ran_configs else None
     for name, config in configs.items():   # every study's programs, queued in order: the
         if config is not None:             # background compiler keeps one program ahead
-            prefetch_experiment(config, out / name, force=force)
+            prefetch_experiment(config, out / name, force=force, layout=layout,
+                                shared=True)
     for name in PLANS if settings.plans is None else settings.plans:
         prefetch_plan(_plan_study(name, settings), out / name, force=force)
     for name, config in configs.items():
         if config is None:
             continue
-        run_experiment(config, out / name, force=force,
+        run_experiment(config, out / name, force=force, layout=layout, shared=True,
                        progress=(lambda label, _done, n=name: progress(f"{n}: {label}"))
                        if progress else None)
         ran[name] = config

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -19,7 +19,8 @@ from jiwoa import (algorithms, analysis, compilation, core, pipeline, problems, 
                    stopping)
 from jiwoa.keys import sharded_trial_keys
 
-__all__ = ["Arm", "ArmJob", "Cell", "arm_job", "family_calls", "family_stacks", "map_slots",
+__all__ = ["Arm", "ArmJob", "Cell", "Family", "arm_job", "layout_for", "family_calls",
+           "family_stacks", "family_padding", "map_slots",
            "validated_params", "run_cell", "run_arm", "run_group", "run_study", "arm_level",
            "arm_work"]
 
@@ -134,28 +135,75 @@ def run_cell(arm: Arm, problem_name: str, *, num_trials: int, num_steps: int,
                 compile_source=info.source)
 
 
-def family_calls(names) -> list[tuple[tuple[str, ...], ...]]:
-    """The calls of a study's family program (:func:`jiwoa.problems.stack`): call ``c`` holds,
-    for every family dimension of :func:`jiwoa.problems.family_dims` (always all of them, so
-    every study of the same shapes runs the same program), the names ``[c S, (c + 1) S)`` of
-    that dimension (``S`` its :func:`jiwoa.problems.family_slots`), in the study's order.
+class Family(NamedTuple):
+    """One family stack of a study's program: its dimension, its slots per call and the
+    functions its program can compute (a subset of :func:`jiwoa.problems.family_members`)."""
 
-    Table 4.2 (F1-F9) is one call; the shifted study (F1s-F6s, F1r-F6r) two, whose 2-4-D
-    slots pad; the coefficient study (all 21) three.
+    num_dims: int
+    slots: int
+    members: tuple[str, ...]
+
+
+def layout_for(*name_sets) -> tuple[Family, ...]:
+    """The family layout (one :class:`Family` per dimension, in
+    :func:`jiwoa.problems.family_dims`' order) whose program runs every set of ``name_sets``:
+    the dimensions they use, as many slots as the largest set has functions of that dimension
+    (at most :func:`jiwoa.problems.family_slots`: a study with more calls the program again),
+    and the union of their functions as members.
+
+    A study alone gets the layout of its own functions (Table 4.2's F1-F9: 30-D x 6 of F1-F6,
+    then F7, F8, F9; one function: one slot of one member, no switch), so it compiles no more
+    than it runs. Studies run together (``jiwoa reproduce``) pass the layout of all their
+    functions, so they share one program per algorithm config and shapes; the numbers are the
+    same either way (every slot runs the same arithmetic, whatever the layout around it).
     """
-    by_dim = {d: [] for d in problems.family_dims()}
+    counts: dict[int, int] = {}
+    chosen: dict[int, set] = {}
+    for names in name_sets:
+        mine: dict[int, int] = {}
+        for name in names:
+            d = problems.get(name).num_dims
+            mine[d] = mine.get(d, 0) + 1
+            chosen.setdefault(d, set()).add(name)
+        for d, c in mine.items():
+            counts[d] = max(counts.get(d, 0), c)
+    if not counts:
+        raise ValueError("a layout needs at least one problem")
+    return tuple(Family(d, min(counts[d], problems.family_slots(d)),
+                        tuple(m for m in problems.family_members(d) if m in chosen[d]))
+                 for d in problems.family_dims() if d in counts)
+
+
+def family_calls(names, layout: tuple[Family, ...] | None = None
+                 ) -> list[tuple[tuple[str, ...], ...]]:
+    """The calls of a study's family program (:func:`jiwoa.problems.stack`): call ``c`` holds,
+    for every family of ``layout`` (default :func:`layout_for` of ``names``), the names
+    ``[c S, (c + 1) S)`` of that dimension (``S`` its slots), in the study's order.
+
+    Under the layout of all the paper's studies, Table 4.2 (F1-F9) is one call; the shifted
+    study (F1s-F6s, F1r-F6r) two, whose 2-4-D slots pad; the coefficient study (all 21) three.
+    """
+    names = tuple(names)
+    layout = layout_for(names) if layout is None else tuple(layout)
+    by_dim = {f.num_dims: [] for f in layout}
+    members = {f.num_dims: f.members for f in layout}
     for name in names:
-        by_dim[problems.get(name).num_dims].append(name)
-    count = max(-(-len(v) // problems.family_slots(d)) for d, v in by_dim.items())
-    return [tuple(tuple(v[c * problems.family_slots(d):(c + 1) * problems.family_slots(d)])
-                  for d, v in by_dim.items()) for c in range(count)]
+        d = problems.get(name).num_dims
+        if name not in members.get(d, ()):
+            raise ValueError(f"problem {name!r} is not in the layout's families "
+                             f"({', '.join(m for f in layout for m in f.members)})")
+        by_dim[d].append(name)
+    count = max(max(-(-len(by_dim[f.num_dims]) // f.slots) for f in layout), 1)
+    return [tuple(tuple(by_dim[f.num_dims][c * f.slots:(c + 1) * f.slots]) for f in layout)
+            for c in range(count)]
 
 
-def family_stacks(call, dtype) -> tuple:
-    """One call's stacks (one per family dimension, padded to its slots), in the run dtype."""
+def family_stacks(call, dtype, layout: tuple[Family, ...]) -> tuple:
+    """One call's stacks (one per family of ``layout``, padded to its slots), in the run
+    dtype."""
     dt = core.resolve_dtype(dtype)
-    return tuple(problems.stack(chunk, problems.family_slots(d), num_dims=d).with_dtype(dt)
-                 for d, chunk in zip(problems.family_dims(), call))
+    return tuple(problems.stack(chunk, f.slots, num_dims=f.num_dims, members=f.members
+                                ).with_dtype(dt) for f, chunk in zip(layout, call))
 
 
 def validated_params(optimizer, names, params, dtype):
@@ -165,14 +213,25 @@ def validated_params(optimizer, names, params, dtype):
     return core.prepare(optimizer, problems.get(names[0]), params, dtype)[1]
 
 
-def map_slots(run, stack):
+def family_padding(calls, layout: tuple[Family, ...]) -> tuple[bool, ...]:
+    """Per family of ``layout``: whether any of ``calls`` leaves one of its slots empty (a
+    static argument of the study programs: a family without padding needs no ``lax.cond``)."""
+    return tuple(any(len(call[i]) < f.slots for call in calls) for i, f in enumerate(layout))
+
+
+def map_slots(run, stack, active=lambda p: p.data.active, padded: bool = True):
     """``run`` on every slot of a family stack, one slot after the other (``lax.map``: inside
     an iteration the slot is a scalar, so the family's ``lax.switch`` evaluates one function,
-    where under ``vmap`` it would evaluate all of them); a padding slot (``active`` False)
-    runs nothing (``lax.cond`` on an unbatched flag) and returns zeros."""
+    where under ``vmap`` it would evaluate all of them). With ``padded``, a padding slot
+    (``active(slot)`` False: by default the stacked problem's flag) runs nothing (``lax.cond``
+    on an unbatched flag) and returns zeros; without, every slot runs. ``stack`` may be any
+    pytree of per-slot arrays."""
+    if not padded:
+        return jax.lax.map(run, stack)
+
     def one(p):
         shapes = jax.eval_shape(run, p)
-        return jax.lax.cond(p.data.active, run,
+        return jax.lax.cond(active(p), run,
                             lambda _: jax.tree_util.tree_map(
                                 lambda s: jnp.zeros(s.shape, s.dtype), shapes), p)
 
@@ -195,36 +254,30 @@ def arm_level(arm: Arm, problem_names, *, num_trials: int, num_steps: int, popul
                                     arm_work(optimizer, tuple(problem_names), padded, dtype))
 
 
-def _run_problems(optimizer, keys, stacks, params):
+def _run_problems(optimizer, padded, keys, stacks, params):
     """Every slot of every family stack x every trial in ONE program (:func:`map_slots`;
-    the trials of a slot are one vmapped batch)."""
-    return tuple(map_slots(lambda p: core.run_batch(optimizer, keys, p, params), stack)
-                 for stack in stacks)
+    the trials of a slot are one vmapped batch; ``padded``: :func:`family_padding`)."""
+    return tuple(map_slots(lambda p: core.run_batch(optimizer, keys, p, params), stack,
+                           padded=pad) for stack, pad in zip(stacks, padded))
 
 
-run_problems_program = compilation.Program(_run_problems, static_argnums=0, name="run_arm")
+run_problems_program = compilation.Program(_run_problems, static_argnums=(0, 1),
+                                           name="run_arm")
 
 
-def _run_problems_stopped(optimizer, per_step: int, keys, stacks, params, values_list):
+def _run_problems_stopped(optimizer, per_step: int, padded, keys, stacks, params, values_list):
     """:func:`_run_problems` under stopping rules (``values_list``: the rules' values of each
     stack, one row per slot: every function has its own target)."""
-    def group(stack, values):
-        def run(pv):
-            return stopping.run_batch_stopped(optimizer, keys, pv[0], params, pv[1], per_step)
+    def run(pv):
+        return stopping.run_batch_stopped(optimizer, keys, pv[0], params, pv[1], per_step)
 
-        def one(pv):
-            shapes = jax.eval_shape(run, pv)
-            return jax.lax.cond(pv[0].data.active, run,
-                                lambda _: jax.tree_util.tree_map(
-                                    lambda s: jnp.zeros(s.shape, s.dtype), shapes), pv)
-
-        return jax.lax.map(one, (stack, values))
-
-    return tuple(group(stack, values) for stack, values in zip(stacks, values_list))
+    return tuple(map_slots(run, (stack, values), active=lambda pv: pv[0].data.active,
+                           padded=pad)
+                 for stack, values, pad in zip(stacks, values_list, padded))
 
 
 run_problems_stopped_program = compilation.Program(_run_problems_stopped,
-                                                   static_argnums=(0, 1),
+                                                   static_argnums=(0, 1, 2),
                                                    name="run_arm_stopped")
 
 
@@ -277,19 +330,28 @@ class ArmJob:
 
 def arm_job(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
             seed: int, dtype: Any = None, compile: str = "auto",
-            stop: stopping.StopRules | None = None) -> ArmJob:
+            stop: stopping.StopRules | None = None,
+            layout: tuple[Family, ...] | None = None, shared: bool = False) -> ArmJob:
     """Validate an arm and build the arguments of its program (:func:`run_arm`), compiling
-    nothing: bad input raises here, before any program is traced."""
+    nothing: bad input raises here, before any program is traced. ``shared``: compile the
+    algorithm's shared form (:meth:`jiwoa.algorithms.AlgorithmSpec.shared_form`: WOA's and
+    IWOA's variants as data, one program for several arms; the same numbers), worth it when
+    another arm of the same form and shapes runs in the process."""
     compilation.check_mode(compile)
     names = tuple(problem_names)
     optimizer, params = arm.build(population_size, num_steps)
     params = validated_params(optimizer, names, params, dtype)
-    calls = family_calls(names)
+    own = layout is None
+    layout = layout_for(names) if own else tuple(layout)
+    calls = family_calls(names, layout)
+    # a layout given to share a program between studies keeps the padding test in every
+    # family (the studies' calls pad differently); a study's own layout needs it where it pads
+    padded = family_padding(calls, layout) if own else (True,) * len(layout)
     keys = sharded_trial_keys(seed, num_trials)  # over every device, padded
     level = compilation.choose_level(compile, "population",
                                      arm_work(optimizer, names, keys.shape[0], dtype))
     dt = core.resolve_dtype(dtype)
-    stacks = [family_stacks(call, dt) for call in calls]
+    stacks = [family_stacks(call, dt, layout) for call in calls]
     per_step = None
     if stop is not None and stop.any:
         if stop.max_time is not None:
@@ -298,15 +360,16 @@ def arm_job(arm: Arm, problem_names, *, num_trials: int, num_steps: int, populat
         first, _ = core.prepare(optimizer, problems.get(names[0]), params, dtype)
         initial, per_step = stopping.evals_per_step(optimizer, first, params)
         stopping.check_budget(stop, initial, optimizer.name)
-    # the program of the algorithm's family (WOA and IWOA: one program, variants as data)
-    optimizer, params = algorithms.get(arm.algorithm).shared_form(optimizer, params)
+    if shared:   # the program of the algorithm's family (WOA, IWOA: variants as data)
+        optimizer, params = algorithms.get(arm.algorithm).shared_form(optimizer, params)
     if per_step is not None:
-        args = [(keys, st, params, tuple(_rule_values(stop, chunk, problems.family_slots(d), dt)
-                                         for d, chunk in zip(problems.family_dims(), call)))
+        args = [(keys, st, params, tuple(_rule_values(stop, chunk, f.slots, dt)
+                                         for f, chunk in zip(layout, call)))
                 for call, st in zip(calls, stacks)]
-        return ArmJob(arm, names, run_problems_stopped_program, level, (optimizer, per_step),
+        return ArmJob(arm, names, run_problems_stopped_program, level,
+                      (optimizer, per_step, padded),
                       args, calls, num_trials, True)
-    return ArmJob(arm, names, run_problems_program, level, (optimizer,),
+    return ArmJob(arm, names, run_problems_program, level, (optimizer, padded),
                   [(keys, st, params) for st in stacks], calls, num_trials, False)
 
 
@@ -345,28 +408,35 @@ def _arm_cells(job: ArmJob, results, info, run_s: float) -> list[Cell]:
 
 def run_arm(arm: Arm, problem_names, *, num_trials: int, num_steps: int, population_size: int,
             seed: int, dtype: Any = None, compile: str = "auto",
-            stop: stopping.StopRules | None = None) -> list[Cell]:
+            stop: stopping.StopRules | None = None,
+            layout: tuple[Family, ...] | None = None, shared: bool = False) -> list[Cell]:
     """All problems of one arm in ONE compiled program (the family layout).
 
-    The program holds one stack per built-in family (:func:`family_calls`: F1-F6 and their
-    variants in 30-D; F7, F8, F9), which function each slot computes is data, so every study
-    of the same algorithm config and shapes (trials, steps, population, dtype) runs the same
-    program: Table 4.2, the shifted and rotated study and the coefficient study compile it
-    once. A study with more functions of a family than its slots calls the program again
-    (``len(family_calls(names))`` calls); every problem sees the same trial keys. One program
-    compiles much faster than one per problem (XLA shares the work of the repeated optimizer
-    code). The program's compile seconds and the calls' run seconds are attributed to the
-    cells in proportion to their number of problems (``Cell.compile_s`` / ``run_s`` sum to
-    the arm's totals). ``compile``: "auto", "fast" or "full" (:mod:`jiwoa.compilation`;
+    The program holds one stack per family of ``layout`` (:func:`layout_for`; by default that
+    of ``problem_names``: one per dimension they use, F1-F6 and their variants in 30-D, F7,
+    F8, F9), and which function each slot computes is data, so every study of the same
+    algorithm config, shapes (trials, steps, population, dtype) and layout runs the same
+    program: under the layout of all of them, Table 4.2, the shifted and rotated study and
+    the coefficient study compile it once. A study with more functions of a family than its
+    slots calls the program again (``len(family_calls(names, layout))`` calls); every
+    problem sees the same trial keys, and its numbers do not depend on the layout. One
+    program compiles much faster than one per problem (XLA shares the work of the repeated
+    optimizer code). The program's compile seconds and the calls' run seconds are attributed
+    to the cells in proportion to their number of problems (``Cell.compile_s`` / ``run_s``
+    sum to the arm's totals). ``compile``: "auto", "fast" or "full" (:mod:`jiwoa.compilation`;
     "auto" judges the work of the whole arm).
 
     ``stop``: per-trial stopping rules (:class:`jiwoa.stopping.StopRules`; ``target`` is an
     ERROR f - f*, the same for every function; ``max_time`` is refused: a study's numbers must
     not depend on the machine's speed). The cells then record each trial's stop.
+
+    ``shared``: compile the algorithm's shared form (:func:`arm_job`), so that arms that
+    differ only in options the form takes as data (IWOA's weights, init, coefficient) run one
+    program.
     """
     return arm_job(arm, problem_names, num_trials=num_trials, num_steps=num_steps,
                    population_size=population_size, seed=seed, dtype=dtype, compile=compile,
-                   stop=stop).run()
+                   stop=stop, layout=layout, shared=shared).run()
 
 
 def run_group(arm: Arm, problem_names, *, num_trials: int, num_steps: int,

@@ -13,8 +13,8 @@ import jax
 import numpy as np
 
 from jiwoa import algorithms, compilation, core, problems, sharding
-from jiwoa.experiments.study import (Arm, arm_work, family_calls, family_stacks, map_slots,
-                                     validated_params)
+from jiwoa.experiments.study import (Arm, arm_work, family_calls, family_padding, family_stacks,
+                                     layout_for, map_slots, validated_params)
 from jiwoa.keys import sharded_trial_keys
 
 __all__ = ["sweep_param", "sweep_params", "sweep_program", "sweep_problems_program"]
@@ -65,14 +65,14 @@ def _sweep_batch(optimizer, param: str, keys, problem, params, grid):
 sweep_program = compilation.Program(_sweep_batch, static_argnums=(0, 1), name="sweep_param")
 
 
-def _sweep_problems(optimizer, param: str, keys, stacks, params, grid):
+def _sweep_problems(optimizer, param: str, padded, keys, stacks, params, grid):
     """:func:`_sweep_batch` of every slot of every family stack in ONE program (the slots run
     one after the other, as in :func:`_run_problems`)."""
     return tuple(map_slots(lambda p: _sweep_batch(optimizer, param, keys, p, params, grid),
-                            stack) for stack in stacks)
+                           stack, padded=pad) for stack, pad in zip(stacks, padded))
 
 
-sweep_problems_program = compilation.Program(_sweep_problems, static_argnums=(0, 1),
+sweep_problems_program = compilation.Program(_sweep_problems, static_argnums=(0, 1, 2),
                                              name="sweep_params")
 
 
@@ -93,10 +93,11 @@ def sweep_params(arm: Arm, problem_names, param: str, values: Iterable[float], *
     grid = jax.device_put(np.asarray(values, dt))
     level = compilation.choose_level(
         compile, "population", len(values) * arm_work(optimizer, names, keys.shape[0], dt))
-    optimizer, params = algorithms.get(arm.algorithm).shared_form(optimizer, params)
-    calls = family_calls(names)
-    stacks = [family_stacks(call, dt) for call in calls]
-    compiled, _ = sweep_problems_program.compile(level, optimizer, param, keys, stacks[0],
+    layout = layout_for(names)
+    calls = family_calls(names, layout)
+    stacks = [family_stacks(call, dt, layout) for call in calls]
+    padded = family_padding(calls, layout)
+    compiled, _ = sweep_problems_program.compile(level, optimizer, param, padded, keys, stacks[0],
                                                  params, grid, label=f"{param} sweep")
     result = {}
     for call, st in zip(calls, stacks):

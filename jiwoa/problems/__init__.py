@@ -25,7 +25,7 @@ from jiwoa.problems.functions import SPECS
 
 __all__ = ["names", "get", "functions", "stack", "group_by_dimension", "PAPER_FUNCTIONS",
            "SHIFTED_FUNCTIONS", "ROTATED_FUNCTIONS", "GROUPS", "base_of", "Slot", "VARIANTS",
-           "family", "family_dims", "family_slots", "family_fitness"]
+           "family", "family_members", "family_dims", "family_slots", "family_fitness"]
 
 PAPER_FUNCTIONS = tuple(SPECS)
 SHIFTED_FUNCTIONS = tuple(f"F{i}s" for i in range(1, 7))
@@ -85,8 +85,8 @@ def get(name: str) -> Problem:
 class Slot(NamedTuple):
     """Which built-in function a slot of a family stack computes (every leaf is data).
 
-    ``index`` is the base function's position in :func:`family` (a ``lax.switch`` branch),
-    ``variant`` 0 (as printed), 1 (shifted: ``f(x + delta)``) or 2 (shifted and rotated:
+    ``index`` is the member's position among the stack's members (the ``lax.switch`` branch
+    of :func:`family_fitness`), ``variant`` 0 (as printed), 1 (shifted: ``f(x + delta)``) or 2 (shifted and rotated:
     ``f(Q (x - offset) + argmin)``); ``delta``, ``offset``, ``argmin`` ``[D]`` and ``rotation``
     ``[D, D]`` are the variant's constants (zeros and the identity where unused); ``active``
     False marks a padding slot, which runs nothing (``jiwoa.experiments.study``).
@@ -125,6 +125,29 @@ def _has_variants(num_dims: int) -> bool:
     return any(f"{b}s" in SHIFTED_FUNCTIONS for b in family(num_dims))
 
 
+def family_members(num_dims: int) -> tuple[str, ...]:
+    """Every built-in function of dimension ``num_dims``, each base followed by its shifted
+    and rotated variants (``F1, F1s, F1r, F2, ...``; F7, F8, F9 have none): the branches of
+    :func:`family_fitness` when it is not given a subset."""
+    if _has_variants(num_dims):
+        return tuple(b + suffix for b in family(num_dims) for suffix in ("", "s", "r"))
+    return family(num_dims)
+
+
+def _members(num_dims: int, members) -> tuple[str, ...]:
+    """``members`` (any order, or None: all of them) in :func:`family_members`' order,
+    checked to be of the family."""
+    every = family_members(num_dims)
+    if members is None:
+        return every
+    chosen = set(members)
+    unknown = sorted(chosen - set(every))
+    if unknown or not chosen:
+        raise ValueError(f"members of the {num_dims}-D family must be a non-empty subset of "
+                         f"{', '.join(every)}; got {sorted(chosen)}")
+    return tuple(m for m in every if m in chosen)
+
+
 def _centre(base):
     def branch(x, slot):
         return base(x)
@@ -143,44 +166,44 @@ def _rotated(base):
     return branch
 
 
-@functools.lru_cache(maxsize=None)
-def family_fitness(num_dims: int):
+def family_fitness(num_dims: int, members: tuple[str, ...] | None = None):
     """``fitness(x, slot)`` of the family of ``num_dims``: ONE function for all its members.
 
-    A ``lax.switch`` over (base, variant) pairs; inside a study the slot is a scalar of each
-    ``lax.map`` iteration (not batched over trials or whales), so only the selected branch
-    runs. The branches repeat the arithmetic of :func:`get`'s functions operation for
-    operation (the shift and rotation constants come in as arguments instead of being folded
-    into the program).
+    A ``lax.switch`` over the members (``members``: a subset of :func:`family_members`, by
+    default all of them; a slot's ``index`` is its member's position among them); inside a
+    study the slot is a scalar of each ``lax.map`` iteration (not batched over trials or
+    whales), so only the selected branch runs. One member: no switch at all. The branches
+    repeat the arithmetic of :func:`get`'s functions operation for operation (the shift and
+    rotation constants come in as arguments instead of being folded into the program). The
+    same ``(num_dims, members)`` always gives the same function object (so the same program).
     """
-    bases = [SPECS[n][0] for n in family(num_dims)]
-    if not bases:
+    if not family(num_dims):
         raise ValueError(f"no built-in function has {num_dims} dimensions; accepted: "
                          f"{', '.join(str(d) for d in family_dims())}")
-    if _has_variants(num_dims):
-        branches = [make(b) for b in bases for make in (_centre, _shifted, _rotated)]
-        width = len(VARIANTS)
-    else:
-        branches = [_centre(b) for b in bases]
-        width = 1
+    return _family_fitness(num_dims, _members(num_dims, members))
+
+
+@functools.lru_cache(maxsize=None)
+def _family_fitness(num_dims: int, members: tuple[str, ...]):
+    makers = {"s": _shifted, "r": _rotated}
+    branches = [makers.get(m[-1], _centre)(SPECS[base_of(m)][0]) for m in members]
 
     def fitness(x, slot):
         if len(branches) == 1:
             return branches[0](x, slot)
-        which = slot.index * width + (slot.variant if width > 1 else 0)
-        return lax.switch(which, branches, x, slot)
+        return lax.switch(slot.index, branches, x, slot)
 
     fitness.__name__ = f"family_{num_dims}d"
     return fitness
 
 
-def _slot(name: str | None, num_dims: int) -> Slot:
-    """The host (NumPy float64) slot of ``name``; None: a padding slot."""
+def _slot(name: str | None, num_dims: int, members: tuple[str, ...]) -> Slot:
+    """The host (NumPy float64) slot of ``name`` among ``members``; None: a padding slot."""
     zeros, eye = np.zeros(num_dims), np.eye(num_dims)
     if name is None:
         return Slot(np.int32(0), np.int32(0), zeros, zeros, zeros, eye, np.bool_(False))
     base = base_of(name)
-    index = family(num_dims).index(base)
+    index = members.index(name)
     if name == base:
         return Slot(np.int32(index), np.int32(0), zeros, zeros, zeros, eye, np.bool_(True))
     _, _, low, high, _, argmin = SPECS[base]
@@ -193,17 +216,20 @@ def _slot(name: str | None, num_dims: int) -> Slot:
                 functions.rotation_matrix(num_dims, int(base[1:])), np.bool_(True))
 
 
-def stack(names, slots: int | None = None, *, num_dims: int | None = None) -> Problem:
+def stack(names, slots: int | None = None, *, num_dims: int | None = None,
+          members=None) -> Problem:
     """Built-in problems of one dimension as ONE batched Problem (leading axis = slot).
 
     ``lower``/``upper`` are ``[slots, num_dims]`` and ``data`` a :class:`Slot` per member
-    (host NumPy; ``Problem.with_dtype`` casts it), the fitness :func:`family_fitness`: the same
-    function object for every stack of that dimension, so every stack of the same shape runs
-    in the same compiled program (its name, pytree metadata like the function, is the
-    family's, not its members'). ``slots`` (default ``len(names)``) pads with inactive slots
-    (the first member's box); with no ``names``, ``num_dims`` names the family and every slot
-    pads (a call of a study in which that family has nothing to run). Slicing the leaves at ``i < len(names)`` gives problem
-    ``names[i]``.
+    (host NumPy; ``Problem.with_dtype`` casts it), the fitness :func:`family_fitness` of
+    ``members`` (the functions its program can compute: by default every function of the
+    family; it must hold ``names``): the same function object for every stack of that
+    dimension and members, so every such stack of the same shape runs in the same compiled
+    program (its name, pytree metadata like the function, is the family's, not its
+    members'). ``slots`` (default ``len(names)``) pads with inactive slots (the first
+    member's box); with no ``names``, ``num_dims`` names the family and every slot pads (a
+    call of a study in which that family has nothing to run). Slicing the leaves at
+    ``i < len(names)`` gives problem ``names[i]``.
     """
     names = tuple(names)
     dims = {get(n).num_dims for n in names} | ({num_dims} if num_dims is not None else set())
@@ -215,11 +241,17 @@ def stack(names, slots: int | None = None, *, num_dims: int | None = None) -> Pr
     if slots < max(len(names), 1):
         raise ValueError(f"slots must be >= max(1, the number of problems = {len(names)}); got "
                          f"{slots}")
+    members = _members(num_dims, members)
+    missing = [n for n in names if n not in members]
+    if missing:
+        raise ValueError(f"members must hold every stacked problem; {missing} are not among "
+                         f"{', '.join(members)}")
     padded = list(names) + [None] * (slots - len(names))
     first = names[0] if names else family(num_dims)[0]
     boxes = [get(n if n is not None else first) for n in padded]
-    data = Slot(*(np.stack(leaves) for leaves in zip(*(_slot(n, num_dims) for n in padded))))
-    return Problem(fitness=family_fitness(num_dims),
+    data = Slot(*(np.stack(leaves) for leaves in zip(*(_slot(n, num_dims, members)
+                                                         for n in padded))))
+    return Problem(fitness=family_fitness(num_dims, members),
                    lower=np.stack([np.asarray(m.lower, np.float64) for m in boxes]),
                    upper=np.stack([np.asarray(m.upper, np.float64) for m in boxes]),
                    name=f"family_{num_dims}d", data=data)
