@@ -23,7 +23,8 @@ from jiwoa import algorithms, analysis, compilation, pipeline, plotting, problem
 from jiwoa.experiments import tables
 from jiwoa.experiments.cells import cell_path, read_cell, write_cell
 from jiwoa.experiments.config import ExperimentConfig
-from jiwoa.experiments.study import Cell, Family, arm_job, arm_level
+from jiwoa.experiments.families import Family
+from jiwoa.experiments.study import Cell, arm_job, arm_level
 from jiwoa.stopping import STOP_REASONS
 
 __all__ = ["run_experiment", "prefetch_experiment", "shared_arms"]

@@ -32,9 +32,10 @@ from scipy import stats
 from jiwoa import algorithms, pipeline, plotting, problems, report
 from jiwoa.experiments.bench import prefetch_experiment, run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
+from jiwoa.experiments.families import layout_for
 from jiwoa.experiments.plan import count_steps as plan_steps
 from jiwoa.experiments.plan import load_plan, prefetch_plan, run_plan
-from jiwoa.experiments.study import Arm, layout_for
+from jiwoa.experiments.study import Arm
 from jiwoa.experiments.sweeps import sweep_params
 
 __all__ = ["Settings", "reproduce", "CONFIG_DIR", "EXPERIMENTS"]

@@ -12,9 +12,10 @@ from typing import Any, Iterable
 import jax
 import numpy as np
 
-from jiwoa import algorithms, compilation, core, problems, sharding
-from jiwoa.experiments.study import (Arm, arm_work, family_calls, family_padding, family_stacks,
-                                     layout_for, map_slots, validated_params)
+from jiwoa import compilation, core, problems, sharding
+from jiwoa.experiments.families import (family_calls, family_padding, family_stacks, layout_for,
+                                        map_slots)
+from jiwoa.experiments.study import Arm, arm_work, validated_params
 from jiwoa.keys import sharded_trial_keys
 
 __all__ = ["sweep_param", "sweep_params", "sweep_program", "sweep_problems_program"]
