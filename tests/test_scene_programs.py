@@ -24,8 +24,8 @@ from hypothesis import strategies as st
 from jiwoa import compilation
 from jiwoa.uav import planning
 from jiwoa.uav.path import CostParams, PathConfig, PathTerms, decision_bounds, evaluate
-from jiwoa.uav.scene import (SLOT_MINIMUM, SceneError, bucket_scene, bucket_slots, pad_scene,
-                             parse_scene, scene_to_dict)
+from jiwoa.uav.scene import (SLOT_MINIMUM, SceneError, bucket_scene, bucket_slots, data_flags,
+                             pad_scene, parse_scene, scene_to_dict, static_flags)
 
 CFG = PathConfig(num_waypoints=4, num_samples=32)
 PARAMS = CostParams()
@@ -179,15 +179,21 @@ SMALL = dict(config=CFG, cost=CostParams(d_min=1.0), population_size=8, num_step
 
 
 def test_two_3d_scene_kinds_share_one_compiled_planner():
-    first = planning.plan("woa", SCENES["3d"], **SMALL)
+    first = planning.plan("woa", SCENES["3d"], shared=True, **SMALL)
     assert first.terms.cost.shape == (2,)
+    shared = {}
     for kind in ("terrain", "warehouse", "terrain_agl"):
         before = compilation.compile_count()
-        res = planning.plan("woa", SCENES[kind], **SMALL)
+        shared[kind] = res = planning.plan("woa", SCENES[kind], shared=True, **SMALL)
         assert compilation.compile_count() == before, kind    # nothing compiled
         assert np.all(np.isfinite(res.terms.cost)) and res.waypoints.shape == (2, 4, 3)
     # the scene's arrays are what the plans read: another scene, other paths
     assert not np.array_equal(res.waypoints, first.waypoints)
+    # a scene's own program (static flags, no padding) plans the same paths, bit for bit
+    for kind in ("terrain", "terrain_agl"):
+        own = planning.plan("woa", SCENES[kind], **SMALL)
+        assert own.waypoints.tobytes() == shared[kind].waypoints.tobytes(), kind
+        assert_same_bits(own.terms, shared[kind].terms, kind)
 
 
 def test_pick_tasks_of_two_3d_scene_kinds_share_one_tasks_program():
@@ -196,9 +202,10 @@ def test_pick_tasks_of_two_3d_scene_kinds_share_one_tasks_program():
         return np.stack([a, b]), np.stack([b, a])
 
     first = planning.plan_tasks("woa", SCENES["warehouse"], *tasks(SCENES["warehouse"]),
-                                **SMALL)
+                                shared=True, **SMALL)
     before = compilation.compile_count()
-    other = planning.plan_tasks("woa", SCENES["terrain"], *tasks(SCENES["terrain"]), **SMALL)
+    other = planning.plan_tasks("woa", SCENES["terrain"], *tasks(SCENES["terrain"]),
+                                shared=True, **SMALL)
     assert compilation.compile_count() == before
     assert first.terms.cost.shape == other.terms.cost.shape == (2, 2)
     assert np.all(np.isfinite(other.terms.cost))
@@ -212,6 +219,19 @@ def test_bad_task_is_refused_before_anything_compiles():
     with pytest.raises(ValueError, match="num_trials"):
         planning.plan("woa", SCENES["terrain"], **(SMALL | {"num_trials": 0}))
     assert compilation.compile_count() == before
+
+
+def test_static_flags_leave_the_flags_out_of_the_leaves():
+    scene = SCENES["terrain_agl"]
+    own, data = static_flags(scene), data_flags(scene)
+    assert own.has_terrain is True and own.agl is True
+    leaves = jax.tree_util.tree_leaves
+    assert len(leaves(data)) == len(leaves(own)) + 2
+    back = jax.tree_util.tree_map(lambda x: x, own)      # the flags survive a tree_map
+    assert back.has_terrain is True and back.agl is True and back.ndim == own.ndim
+    assert jax.tree_util.tree_structure(own) != jax.tree_util.tree_structure(data)
+    assert (jax.tree_util.tree_structure(static_flags(SCENES["3d"]))
+            != jax.tree_util.tree_structure(static_flags(SCENES["terrain"])))
 
 
 def test_scene_labels_are_not_part_of_the_program_key():

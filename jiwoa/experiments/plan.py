@@ -139,22 +139,26 @@ def _altitude_2d(study: PlanStudy) -> float:
 def run_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
              progress: Callable[[str], None] | None = None,
              export: str | Sequence[str] | None = None,
-             export_tolerance: float = export_mod.DEFAULT_TOLERANCE) -> Path:
+             export_tolerance: float = export_mod.DEFAULT_TOLERANCE,
+             shared: bool = False) -> Path:
     """Run every algorithm of the study (resuming finished ones), write the outputs.
 
     ``export``: formats of :mod:`jiwoa.uav.export` (``"plan,wpl,geojson,csv"`` or a list),
     written to ``out/export/`` for each planner's chosen (best feasible) path, thinned within
-    ``export_tolerance`` metres; checked before anything is planned.
+    ``export_tolerance`` metres; checked before anything is planned. ``shared``: the
+    population planners compile the programs that serve every scene of the same sizes
+    (:func:`jiwoa.uav.path.path_problem`; `jiwoa reproduce` plans three 3-D scenes with them);
+    the same numbers.
     """
     try:
         return _run_plan(study, out, force=force, progress=progress, export=export,
-                         export_tolerance=export_tolerance)
+                         export_tolerance=export_tolerance, shared=shared)
     except BaseException:   # a failed or interrupted study leaves nothing compiling
         pipeline.cancel()
         raise
 
 
-def _run_plan(study, out, *, force, progress, export, export_tolerance) -> Path:
+def _run_plan(study, out, *, force, progress, export, export_tolerance, shared) -> Path:
     formats, origin = (None, None) if export is None else check_plan_export(
         study, export, export_tolerance)
     out = Path(out)
@@ -165,7 +169,7 @@ def _run_plan(study, out, *, force, progress, export, export_tolerance) -> Path:
                             dtype=np.float64 if study.dtype == "float64" else np.float32)
         fp = study.fingerprint(planning_only=True)
         results: dict[str, planning.PlanResult] = {}
-        todo = _planner_jobs(study, scene, out, force)
+        todo = _planner_jobs(study, scene, out, force, shared)
         for job in todo.values():   # compile ahead: planner k + 1 while planner k plans
             if job is not None:
                 job.prefetch()
@@ -219,7 +223,8 @@ def _level(study: PlanStudy, name: str) -> int:
                                 study.population_size, study.path_config))
 
 
-def _planner_jobs(study: PlanStudy, scene: Scene, out: Path, force: bool) -> dict:
+def _planner_jobs(study: PlanStudy, scene: Scene, out: Path, force: bool,
+                  shared: bool = False) -> dict:
     """``{name: PlanJob, or None for grid A*}`` of every planner a run into ``out`` computes
     (the ones without a finished cell of this config and level)."""
     fp = study.fingerprint(planning_only=True)
@@ -232,18 +237,19 @@ def _planner_jobs(study: PlanStudy, scene: Scene, out: Path, force: bool) -> dic
             name, scene, config=study.path_config, cost=study.cost_params,
             population_size=study.population_size, num_steps=study.num_steps,
             num_trials=study.num_trials, seed=study.seed, dtype=study.dtype,
-            compile=study.compile, refine=study.refine)
+            compile=study.compile, refine=study.refine, shared=shared)
     return jobs
 
 
-def prefetch_plan(study: PlanStudy, out: str | Path, *, force: bool = False) -> None:
+def prefetch_plan(study: PlanStudy, out: str | Path, *, force: bool = False,
+                  shared: bool = False) -> None:
     """Queue the programs of every population planner of ``study`` that a run into ``out``
     would compute on the background compiler (:mod:`jiwoa.pipeline`; `jiwoa reproduce` queues
-    every study's at its start)."""
+    every study's at its start); ``shared`` as :func:`run_plan`'s."""
     with jax.enable_x64(study.dtype == "float64"):
         scene = parse_scene(study.scene_raw, f"{study.source}: [scene]",
                             dtype=np.float64 if study.dtype == "float64" else np.float32)
-        for job in _planner_jobs(study, scene, Path(out), force).values():
+        for job in _planner_jobs(study, scene, Path(out), force, shared).values():
             if job is not None:
                 job.prefetch()
 

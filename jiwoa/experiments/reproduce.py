@@ -267,7 +267,7 @@ def _reproduce(out, settings, progress, *, force) -> Path:
             prefetch_experiment(config, out / name, force=force, layout=layout,
                                 shared=True)
     for name in PLANS if settings.plans is None else settings.plans:
-        prefetch_plan(_plan_study(name, settings), out / name, force=force)
+        prefetch_plan(_plan_study(name, settings), out / name, force=force, shared=True)
     for name, config in configs.items():
         if config is None:
             continue
@@ -280,7 +280,7 @@ def _reproduce(out, settings, progress, *, force) -> Path:
     plan_sections = {}
     for name in PLANS if settings.plans is None else settings.plans:
         study = _plan_study(name, settings)
-        run_plan(study, out / name, force=force,
+        run_plan(study, out / name, force=force, shared=True,
                  progress=(lambda label, n=name: progress(f"{n}: {label}")) if progress else None)
         plan_sections[name] = (study, _demote((out / name / "REPORT.md").read_text(
             encoding="utf-8"), name))

@@ -38,7 +38,7 @@ from jiwoa.uav import grid
 from jiwoa.uav.path import (CostParams, PathConfig, check_cost_params, evaluate_nodes,
                             ground_rows, sample, segment_clearance)
 from jiwoa.uav.plan_result import PlanResult
-from jiwoa.uav.scene import Scene, cast_scene
+from jiwoa.uav.scene import Scene, cast_scene, static_flags
 
 __all__ = ["plan_astar", "occupancy", "astar_grid_shape", "astar_spacing", "astar_level",
            "astar_program", "PITCH_SAFETY", "PITCH_LADDER"]
@@ -325,7 +325,9 @@ def plan_astar(scene: Scene, *, config: PathConfig = PathConfig(),
     if cells > 4_000_000:
         raise ValueError(f"cell = {cell} gives a grid of {cells} cells; the limit is 4,000,000: "
                          "choose a larger cell")
-    scene = cast_scene(scene, dt)
+    # static flags: the program of this scene's ground kind and altitude reference alone (a
+    # grid A* program is its grid's own anyway)
+    scene = static_flags(cast_scene(scene, dt))
     max_pitch = float(cost.max_pitch)
     cost = CostParams(*(jnp.asarray(v, dt) for v in cost))
     level = astar_level(compile)

@@ -105,8 +105,8 @@ from jiwoa.core import Problem
 from jiwoa.numerics import safe_atan2, safe_norm, safe_norm_rows
 from jiwoa.uav import spline
 from jiwoa.uav.dem import Dem, slope_bound as dem_slope_bound
-from jiwoa.uav.scene import (Scene, altitude_z_range, bucket_scene, slot_loop,
-                              surface_height)
+from jiwoa.uav.scene import (Scene, altitude_z_range, bucket_scene, data_flags, slot_loop,
+                              static_flags, surface_height)
 
 __all__ = ["PathConfig", "CostParams", "PathTerms", "PathData", "PathCost", "evaluate",
            "decode", "encode", "evaluate_nodes", "path_problem", "FRAMES", "ALTITUDE_FLOOR", "AHP_WEIGHTS",
@@ -384,7 +384,15 @@ def _clearances(a, b, scene: Scene, pts, terrain_on: bool | None = None):
 
     if terrain_on is not None:
         return terrain((best, pbest)) if terrain_on else (best, pbest)
-    return jax.lax.cond(scene.has_terrain, terrain, lambda acc: acc, (best, pbest))
+    return flag_cond(scene.has_terrain, terrain, lambda acc: acc, (best, pbest))
+
+
+def flag_cond(flag, true_fn, false_fn, *operands):
+    """``lax.cond`` on a scene flag that is data; the branch itself when the flag is a Python
+    bool (:func:`jiwoa.uav.scene.static_flags`: only that branch is compiled)."""
+    if isinstance(flag, bool):
+        return (true_fn if flag else false_fn)(*operands)
+    return jax.lax.cond(flag, true_fn, false_fn, *operands)
 
 
 def _cast_ground(ground, dt):
@@ -524,7 +532,7 @@ def ground_rows(scene: Scene, x, y, terrain_on: bool | None = None) -> jax.Array
 
     if terrain_on is not None:      # chosen by the caller's cond
         return terrain() if terrain_on else floor()
-    return jax.lax.cond(scene.has_terrain, terrain, floor)
+    return flag_cond(scene.has_terrain, terrain, floor)
 
 
 def evaluate(x: jax.Array, scene: Scene, params: CostParams, config: PathConfig) -> PathTerms:
@@ -541,9 +549,9 @@ def evaluate_nodes(nodes: jax.Array, scene: Scene, params: CostParams,
     around the whole cost, each branch the cost of its ground kind written out (module
     docstring), so XLA fuses each as it fused the program of that kind alone."""
     if scene.ndim == 3 and scene.dem is None:
-        return jax.lax.cond(scene.has_terrain,
-                            lambda: _evaluate_nodes(nodes, scene, params, config, True),
-                            lambda: _evaluate_nodes(nodes, scene, params, config, False))
+        return flag_cond(scene.has_terrain,
+                         lambda: _evaluate_nodes(nodes, scene, params, config, True),
+                         lambda: _evaluate_nodes(nodes, scene, params, config, False))
     return _evaluate_nodes(nodes, scene, params, config, None)
 
 
@@ -630,13 +638,17 @@ def _evaluate_nodes(nodes, scene, params, config, terrain_on):
         # lax.cond (not computed for AMSL) and a select picks them, so the AMSL terms are the
         # static AMSL path's expressions, bit for bit (a cond around them rounded the band sum
         # differently: XLA fused it otherwise).
-        amsl = heights(poly[:, 2], z)
-        above = jax.lax.cond(
-            scene.agl,
-            lambda: heights(poly[:, 2] - ground_rows(scene, poly[:, 0], poly[:, 1], terrain_on),
-                            z - ground_rows(scene, pts[0], pts[1], terrain_on)),
-            lambda: tuple(jnp.zeros((), dt) for _ in range(3)))
-        altitude, band, band_m = (jnp.where(scene.agl, g, a) for a, g in zip(amsl, above))
+        def agl_heights():
+            return heights(poly[:, 2] - ground_rows(scene, poly[:, 0], poly[:, 1], terrain_on),
+                           z - ground_rows(scene, pts[0], pts[1], terrain_on))
+
+        if isinstance(scene.agl, bool):   # static (scene.static_flags): that reading alone
+            altitude, band, band_m = agl_heights() if scene.agl else heights(poly[:, 2], z)
+        else:
+            amsl = heights(poly[:, 2], z)
+            above = jax.lax.cond(scene.agl, agl_heights,
+                                 lambda: tuple(jnp.zeros((), dt) for _ in range(3)))
+            altitude, band, band_m = (jnp.where(scene.agl, g, a) for a, g in zip(amsl, above))
         # pitch (5.4): mu_t = atan2(|dz|, |dxy|) <= max_pitch  <=>  |dz| <= tan(max_pitch) |dxy|
         climb = jnp.abs(dz) - jnp.tan(p.max_pitch) * horiz
         pitch = jnp.sum(jnp.maximum(climb, 0.0))
@@ -698,13 +710,17 @@ def decision_bounds(scene: Scene, config: PathConfig) -> tuple[np.ndarray, np.nd
 
 
 def path_problem(scene: Scene, config: PathConfig = PathConfig(),
-                 params: CostParams = CostParams()) -> Problem:
+                 params: CostParams = CostParams(), *, shared: bool = False) -> Problem:
     """The path problem as a :class:`jiwoa.Problem` (``data`` = scene and cost params).
 
-    The scene in ``data`` is :func:`jiwoa.uav.scene.bucket_scene` of ``scene`` (its obstacle
-    and peak lists padded to the shared slot counts; the same numbers, bit for bit) and the
-    problem's name says only the dimension, so every 3-D scene without an elevation model (and
-    every 2-D one) gives the same pytree structure and shapes: one compiled planner each.
+    By default the scene in ``data`` has static flags (:func:`jiwoa.uav.scene.static_flags`):
+    the program holds the cost of its ground kind and altitude reference alone. ``shared``:
+    the scene is :func:`jiwoa.uav.scene.bucket_scene` of it with its flags as data (its
+    obstacle and peak lists padded to the shared slot counts), so every 3-D scene without an
+    elevation model (and every 2-D one) gives the same pytree structure and shapes: one
+    compiled planner each, about 2.5x slower to compile than a scene's own (``jiwoa
+    reproduce`` plans three 3-D scenes with it). The same numbers either way, bit for bit.
+    The problem's name says only the dimension.
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a jiwoa.uav.Scene; got {type(scene).__name__}")
@@ -714,5 +730,6 @@ def path_problem(scene: Scene, config: PathConfig = PathConfig(),
     lo, hi = decision_bounds(scene, config)
     dt = np.asarray(scene.lower).dtype
     return Problem(fitness=PathCost(config), lower=jnp.asarray(lo, dt), upper=jnp.asarray(hi, dt),
-                   name=f"path ({scene.ndim}-D)", data=PathData(bucket_scene(scene), CostParams(*(
-                       jnp.asarray(v, dt) for v in params))))
+                   name=f"path ({scene.ndim}-D)", data=PathData(
+                       bucket_scene(data_flags(scene)) if shared else static_flags(scene),
+                       CostParams(*(jnp.asarray(v, dt) for v in params))))

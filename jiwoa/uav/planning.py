@@ -138,14 +138,16 @@ class PlanJob(NamedTuple):
 def plan_job(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
              cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
              num_trials: int = 50, seed: int = 0, dtype: Any = None, compile: str = "auto",
-             refine: RefineConfig | None = None, **options) -> PlanJob:
+             refine: RefineConfig | None = None, shared: bool = False,
+             **options) -> PlanJob:
     """Validate a population planner's batch and build its program's arguments (:func:`plan`;
-    not grid A*), compiling nothing: bad input raises here."""
+    not grid A*), compiling nothing: bad input raises here. ``shared``: the program that
+    serves every scene of the same sizes (:func:`jiwoa.uav.path.path_problem`)."""
     compilation.check_mode(compile)
     refine = check_refine(refine)
     spec = algorithms.get(algorithm)
     optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
-    problem = path_problem(scene, config, cost)
+    problem = path_problem(scene, config, cost, shared=shared)
     keys = sharded_trial_keys(seed, check_num_trials(num_trials))  # over every device, padded
     problem, params = core.prepare(optimizer, problem, params, dtype)
     level = compilation.choose_level(compile, "plan", plan_work(keys.shape[0], num_steps,
@@ -157,7 +159,8 @@ def plan_job(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
 def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
          cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
          num_trials: int = 50, seed: int = 0, dtype: Any = None, compile: str = "auto",
-         refine: RefineConfig | None = None, **options) -> PlanResult:
+         refine: RefineConfig | None = None, shared: bool = False,
+         **options) -> PlanResult:
     """``num_trials`` plans of ``algorithm`` (a name from ``jiwoa.algorithms.names()``, or
     "grid_astar", alias "astar", for grid A*: see :func:`plan_astar`) as one compiled call.
 
@@ -165,8 +168,9 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
     :class:`jiwoa.uav.refine.RefineConfig` polishes every trial's best path by a gradient
     method on the same cost inside the same compiled program, keeping it only if it stays
     feasible and gets cheaper (``PlanResult.refined`` says where it was kept); grid A* ignores
-    it. The program is shared within the process (:mod:`jiwoa.pipeline`): a second scene of
-    the same sizes reuses it."""
+    it. The program is shared within the process (:mod:`jiwoa.pipeline`); ``shared``: the
+    program that serves every scene of the same sizes (:func:`jiwoa.uav.path.path_problem`;
+    slower to compile, the same numbers), so a second such scene reuses it."""
     compilation.check_mode(compile)
     if algorithm in ("astar", "grid_astar"):
         check_refine(refine)
@@ -174,7 +178,7 @@ def plan(algorithm: str, scene: Scene, *, config: PathConfig = PathConfig(),
                           **options)
     return plan_job(algorithm, scene, config=config, cost=cost, population_size=population_size,
                     num_steps=num_steps, num_trials=num_trials, seed=seed, dtype=dtype,
-                    compile=compile, refine=refine, **options).run()
+                    compile=compile, refine=refine, shared=shared, **options).run()
 
 
 def _result(name, scene, nodes, curves, terms, pts, found, info, run_s):
@@ -245,12 +249,13 @@ TASK_CHUNK = 50
 def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfig = PathConfig(),
                cost: CostParams = CostParams(), population_size: int = 50, num_steps: int = 200,
                num_trials: int = 10, seed: int = 0, dtype: Any = None, compile: str = "auto",
-               **options) -> TasksResult:
+               shared: bool = False, **options) -> TasksResult:
     """Plan N pick tasks (``starts``, ``goals``: ``[N, ndim]``) x ``num_trials`` in one call.
 
-    One compiled tasks program serves every 3-D scene without an elevation model (and every
-    2-D scene) of the same config, algorithm, population, steps, task and trial counts: the
-    scene is padded to the shared slot counts and its flags are data (module docstring). It is
+    With ``shared``, one compiled tasks program serves every 3-D scene without an elevation
+    model (and every 2-D scene) of the same config, algorithm, population, steps, task and
+    trial counts: the scene is padded to the shared slot counts and its flags are data
+    (:func:`jiwoa.uav.path.path_problem`); by default the program is the scene's own. It is
     not :func:`plan`'s program: the tasks' (task, trial) pairs run vmapped in chunks of
     ``TASK_CHUNK`` with the endpoints batched, which rounds the final scoring differently from
     a call of ``plan`` per task (measured on plan_warehouse: the same waypoints, a cost 2.9e-6
@@ -280,7 +285,7 @@ def plan_tasks(algorithm: str, scene: Scene, starts, goals, *, config: PathConfi
                 raise SceneError(str(err)) from None
     spec = algorithms.get(algorithm)
     optimizer, params = spec.build(population_size, num_steps, **_options(algorithm, options))
-    problem = path_problem(scene, config, cost)
+    problem = path_problem(scene, config, cost, shared=shared)
     keys = trial_keys(seed, check_num_trials(num_trials))
     problem, params = core.prepare(optimizer, problem, params, dtype)
     dt = problem.dtype

@@ -93,7 +93,8 @@ __all__ = ["Scene", "Terrain", "SceneError", "KINDS", "parse_scene", "scene_to_d
            "ground_height", "terrain_lipschitz", "check_endpoint", "cast_scene", "FAR",
            "scene_origin", "scene_ground", "surface_height", "host_clearance", "host_ground",
            "ground_range", "altitude_z_range", "band_text", "ALTITUDE_REFERENCES", "slot_loop",
-           "bucket_scene", "pad_scene", "bucket_slots", "SLOT_MINIMUM", "SLOT_BLOCK"]
+           "bucket_scene", "pad_scene", "bucket_slots", "SLOT_MINIMUM", "SLOT_BLOCK",
+           "static_flags", "data_flags"]
 
 KINDS = ("2d", "3d", "terrain", "warehouse", "dem")
 ALTITUDE_REFERENCES = ("amsl", "agl")  # the band above the datum (z) or above the ground
@@ -179,12 +180,48 @@ class Scene:
         return dataclasses.replace(self, kind=like.kind, name=like.name)
 
 
-jax.tree_util.register_dataclass(
-    Scene,
-    data_fields=["lower", "upper", "start", "goal", "safety_radius", "altitude", "spheres",
-                 "sphere_mask", "cylinders", "cylinder_mask", "terrain", "dem", "has_terrain",
-                 "agl"],
-    meta_fields=["ndim"], drop_fields=["kind", "name"])
+_ARRAY_FIELDS = ("lower", "upper", "start", "goal", "safety_radius", "altitude", "spheres",
+                 "sphere_mask", "cylinders", "cylinder_mask", "terrain", "dem")
+_FLAGS = ("has_terrain", "agl")
+
+
+def _flatten_scene(scene: Scene):
+    """The flags are leaves (data: one program for both values) unless they are Python
+    bools, which are static (:func:`static_flags`: the program of that ground kind and
+    altitude reference alone). ``kind`` and ``name`` are dropped (labels)."""
+    static = tuple(v if isinstance(v, bool) else None for v in
+                   (getattr(scene, f) for f in _FLAGS))
+    children = [getattr(scene, f) for f in _ARRAY_FIELDS]
+    children += [getattr(scene, f) for f, v in zip(_FLAGS, static) if v is None]
+    return children, (scene.ndim, static)
+
+
+def _unflatten_scene(aux, children) -> Scene:
+    ndim, static = aux
+    values = dict(zip(_ARRAY_FIELDS, children))
+    rest = iter(children[len(_ARRAY_FIELDS):])
+    for f, v in zip(_FLAGS, static):
+        values[f] = next(rest) if v is None else v
+    return Scene(**values, ndim=ndim)
+
+
+jax.tree_util.register_pytree_node(Scene, _flatten_scene, _unflatten_scene)
+
+
+def static_flags(scene: Scene) -> Scene:
+    """The scene with its ``has_terrain`` and ``agl`` flags as Python bools: static in a
+    compiled program, which then holds the cost of its own ground kind and altitude reference
+    only (about 2.5x faster to compile than the program that takes them as data and serves
+    every 3-D scene, :func:`data_flags`). The same numbers either way."""
+    return dataclasses.replace(scene, has_terrain=bool(np.asarray(scene.has_terrain)),
+                               agl=bool(np.asarray(scene.agl)))
+
+
+def data_flags(scene: Scene) -> Scene:
+    """The scene with its flags as NumPy bools: data of a compiled program (one program
+    for every 3-D scene kind without an elevation model, each flag read by ``lax.cond``)."""
+    return dataclasses.replace(scene, has_terrain=np.bool_(np.asarray(scene.has_terrain)),
+                               agl=np.bool_(np.asarray(scene.agl)))
 
 
 SLOT_BLOCK = 8  # slot_loop's block: one lax.cond skips a block of masked slots
