@@ -1,8 +1,10 @@
 """Test configuration: strict rank promotion (where population-vs-dimension bugs hide),
 float32 by default; float64 tests opt in with ``with jax.enable_x64(True):``."""
 
+import gc
 import os
 import tempfile
+from pathlib import Path
 
 os.environ.setdefault("XLA_FLAGS", "")
 # the CLI keeps compiled programs on disk by default: the tests (and the CLI processes they
@@ -14,6 +16,7 @@ os.environ["JIWOA_CACHE_DIR"] = tempfile.mkdtemp(prefix="jiwoa-test-cache-")
 os.environ["JIWOA_PREFETCH"] = "0"
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
@@ -22,3 +25,42 @@ settings.register_profile(
     "jiwoa", deadline=None, max_examples=25, derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 settings.load_profile("jiwoa")
+
+
+# ----------------------------------------------------------------------------------------------
+# Memory mappings. XLA's CPU backend maps every kernel of a compiled program on pages of its own
+# (code, constants, data: about 240 mappings for one IWOA program), and frees them only with the
+# executable. A pytest worker keeps every program it compiled (JAX's jit caches, jiwoa.pipeline)
+# and runs half the suite, so it passed Linux's limit on mappings per process
+# (/proc/sys/vm/max_map_count, 65,530 by default): the next mmap failed and XLA's compiler
+# crashed the worker with a segmentation fault, in whichever test came next. Between test files,
+# once the worker holds more than 40% of the limit, its compiled programs are released (a file's
+# own tests still share theirs; a later file compiles again what it needs).
+
+def _mappings() -> int | None:
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:   # not Linux: no such limit to watch
+        return None
+
+
+def _map_limit() -> int:
+    try:
+        return int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return 65530
+
+
+_RELEASE_AT = int(0.4 * _map_limit())
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _release_compiled_programs_between_files():
+    yield
+    count = _mappings()
+    if count is not None and count > _RELEASE_AT:
+        from jiwoa import pipeline
+        pipeline.clear()
+        jax.clear_caches()
+        gc.collect()

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial import cKDTree
 
 from jiwoa.uav import path
 from jiwoa.uav.path import (ALTITUDE_FLOOR, CostParams, PathConfig, PathTerms, decode, encode,
@@ -931,17 +932,16 @@ def test_terrain_clearance_is_a_distance_bound():
         for p in (a, b):
             p[:, 2] = path_np.ground(sc, p[:, 0], p[:, 1]) + lift + rng.uniform(0, 0.2, n)
         bound = np.asarray(seg_clear(jnp.asarray(a), jnp.asarray(b), scene))
+        # the exact nearest surface node of each of 60 points along each segment (a k-d tree
+        # over the whole grid)
+        tree = cKDTree(surf)
+        seg = a[:, None, :] + np.linspace(0, 1, 60)[None, :, None] * (b - a)[:, None, :]
+        dist, _ = tree.query(seg.reshape(-1, 3))
+        true = dist.reshape(n, 60).min(axis=1)
         ratios = []
         for i in range(n):
-            seg = a[i] + np.linspace(0, 1, 60)[:, None] * (b[i] - a[i])
-            # the nearest surface point is within horizontal distance (vertical gap) of a point
-            reach = float(np.min(seg[:, 2] - path_np.ground(sc, seg[:, 0], seg[:, 1])))
-            reach += float(np.linalg.norm(b[i, :2] - a[i, :2])) + 2 * h
-            s = surf[np.linalg.norm(surf[:, :2] - seg[:, :2].mean(0), axis=1) <= reach]
-            d2 = np.min(((seg[:, None, :] - s[None, :, :]) ** 2).sum(-1), axis=1)
-            true = float(np.sqrt(d2.min()))
-            assert bound[i] <= true + grid_err, (i, bound[i], true)
-            ratios.append(bound[i] / true)
+            assert bound[i] <= true[i] + grid_err, (i, bound[i], true[i])
+            ratios.append(bound[i] / true[i])
         ratios = np.array(ratios)
         print(f"bound / true distance: mean {ratios.mean():.3f}, min {ratios.min():.3f}")
         assert np.mean(ratios) >= 0.2, ratios
