@@ -86,7 +86,8 @@ from jiwoa.cache_folder import ENV_DIR, cache_stats, default_cache_dir
 __all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PER_UNIT",
            "check_mode", "choose_level", "estimate_seconds", "Program", "CompileInfo",
            "default_cache_dir", "enable_compilation_cache", "cache_dir", "cache_stats",
-           "clear_cache", "reporter", "current_reporter", "cache_counts", "compile_count"]
+           "clear_cache", "reporter", "current_reporter", "cache_counts", "compile_count",
+           "memory_mappings", "release_programs"]
 
 MODES = ("auto", "fast", "full")
 FAST_LEVEL = 2
@@ -311,7 +312,65 @@ class Program:
         info = CompileInfo(seconds=seconds, level=int(level), source=source, traced=traced)
         if hook is not None:
             hook(label, info)
+        _watch_mappings()
         return compiled, info
+
+
+# ----------------------------------------------------------------------------------------------
+# Memory mappings of a long-lived process
+#
+# XLA's CPU backend maps every kernel of a compiled program on pages of its own (code, constants,
+# data: about 240 mappings for one IWOA study program; a cold ``jiwoa reproduce --quick`` ends
+# at about 25,000), and frees them only with the executable, which JAX's jit caches and
+# jiwoa.pipeline keep for the life of the process. Linux limits a process's mappings
+# (``/proc/sys/vm/max_map_count``, 65,530 by default); past the limit the next mmap fails and
+# XLA's compiler crashes the process with a segmentation fault.
+
+WARN_MAPPINGS = 0.75   # of the limit: Program.compile warns once per process past it
+_warned_mappings = False
+
+
+def memory_mappings() -> tuple[int, int] | None:
+    """``(mappings this process holds, the system's limit)``, or None where the system does
+    not say (not Linux)."""
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            count = sum(1 for _ in f)
+    except OSError:
+        return None
+    try:
+        limit = int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        limit = 65530
+    return count, limit
+
+
+def release_programs() -> None:
+    """Forget every program compiled in this process (jiwoa.pipeline's shared programs and
+    JAX's jit caches) so that their executables and memory mappings are freed; a later call
+    compiles again (or loads from the persistent cache). For notebooks and scripts that run
+    many different studies in one process."""
+    import gc
+
+    from jiwoa import pipeline
+    pipeline.clear()
+    jax.clear_caches()
+    gc.collect()
+
+
+def _watch_mappings() -> None:
+    global _warned_mappings
+    if _warned_mappings:
+        return
+    held = memory_mappings()
+    if held is not None and held[0] >= WARN_MAPPINGS * held[1]:
+        _warned_mappings = True
+        import warnings
+        warnings.warn(
+            f"this process holds {held[0]:,} memory mappings of the {held[1]:,} the system "
+            "allows (vm.max_map_count): XLA maps every compiled kernel on pages of its own, and "
+            "past the limit the next compile crashes the process. Free the programs no longer "
+            "needed with jiwoa.compilation.release_programs()", RuntimeWarning, stacklevel=3)
 
 
 # ----------------------------------------------------------------------------------------------

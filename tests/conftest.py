@@ -1,10 +1,8 @@
 """Test configuration: strict rank promotion (where population-vs-dimension bugs hide),
 float32 by default; float64 tests opt in with ``with jax.enable_x64(True):``."""
 
-import gc
 import os
 import tempfile
-from pathlib import Path
 
 os.environ.setdefault("XLA_FLAGS", "")
 # the CLI keeps compiled programs on disk by default: the tests (and the CLI processes they
@@ -37,30 +35,10 @@ settings.load_profile("jiwoa")
 # once the worker holds more than 40% of the limit, its compiled programs are released (a file's
 # own tests still share theirs; a later file compiles again what it needs).
 
-def _mappings() -> int | None:
-    try:
-        with open("/proc/self/maps", "rb") as f:
-            return sum(1 for _ in f)
-    except OSError:   # not Linux: no such limit to watch
-        return None
-
-
-def _map_limit() -> int:
-    try:
-        return int(Path("/proc/sys/vm/max_map_count").read_text())
-    except (OSError, ValueError):
-        return 65530
-
-
-_RELEASE_AT = int(0.4 * _map_limit())
-
-
 @pytest.fixture(scope="module", autouse=True)
 def _release_compiled_programs_between_files():
     yield
-    count = _mappings()
-    if count is not None and count > _RELEASE_AT:
-        from jiwoa import pipeline
-        pipeline.clear()
-        jax.clear_caches()
-        gc.collect()
+    from jiwoa import compilation
+    held = compilation.memory_mappings()   # None where not Linux: no such limit to watch
+    if held is not None and held[0] > 0.4 * held[1]:
+        compilation.release_programs()

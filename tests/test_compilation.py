@@ -1,5 +1,6 @@
 """jiwoa.compilation: the optimisation level from the work, the persistent cache, the CLI."""
 
+import gc
 import json
 import os
 import subprocess
@@ -181,3 +182,41 @@ def test_reporter_hears_every_compile():
     assert info.level == 2 and info.source in ("compiled", "cache") and info.seconds > 0
     state, _ = compiled(keys, problem, params)
     assert state.best_fitness.shape == (2,)
+
+
+# ----------------------------------------------------------------------------------------------
+# memory mappings: a long-lived process can release what it compiled
+
+def _small_program(scale: float):
+    program = compilation.Program(lambda x: jnp.sin(x) * scale + jnp.cos(x * scale),
+                                  name="mappings")
+    return program.compile(compilation.FAST_LEVEL, jnp.ones(5, jnp.float32))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/maps is Linux's")
+def test_release_programs_frees_the_mappings_of_compiled_programs():
+    count, limit = compilation.memory_mappings()
+    assert 0 < count < limit
+    # called, not compiled ahead: JAX's jit cache keeps each executable after the call
+    programs = [compilation.Program(lambda x, s=float(k): jnp.sin(x) * s + jnp.cos(x * s),
+                                    name="mappings") for k in range(1, 9)]
+    for program in programs:
+        program(compilation.FAST_LEVEL, jnp.ones(5, jnp.float32)).block_until_ready()
+    held = compilation.memory_mappings()[0]
+    assert held > count   # each executable maps its kernels on pages of its own
+    gc.collect()
+    assert compilation.memory_mappings()[0] >= held   # kept by the cache ...
+    compilation.release_programs()
+    assert compilation.memory_mappings()[0] < held    # ... until released
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/maps is Linux's")
+def test_compile_warns_once_near_the_limit_on_mappings(monkeypatch):
+    monkeypatch.setattr(compilation, "WARN_MAPPINGS", 0.0)
+    monkeypatch.setattr(compilation, "_warned_mappings", False)
+    with pytest.warns(RuntimeWarning, match=r"vm.max_map_count.*release_programs"):
+        _small_program(2.5)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _small_program(3.5)   # once per process
