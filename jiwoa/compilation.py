@@ -73,6 +73,7 @@ import dataclasses
 import os
 import threading
 import time
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -87,7 +88,7 @@ __all__ = ["MODES", "FAST_LEVEL", "FULL_LEVEL", "AUTO_FULL_SECONDS", "SECONDS_PE
            "check_mode", "choose_level", "estimate_seconds", "Program", "CompileInfo",
            "default_cache_dir", "enable_compilation_cache", "cache_dir", "cache_stats",
            "clear_cache", "reporter", "current_reporter", "cache_counts", "compile_count",
-           "memory_mappings", "release_programs"]
+           "memory_mappings"]
 
 MODES = ("auto", "fast", "full")
 FAST_LEVEL = 2
@@ -345,19 +346,6 @@ def memory_mappings() -> tuple[int, int] | None:
     return count, limit
 
 
-def release_programs() -> None:
-    """Forget every program compiled in this process (jiwoa.pipeline's shared programs and
-    JAX's jit caches) so that their executables and memory mappings are freed; a later call
-    compiles again (or loads from the persistent cache). For notebooks and scripts that run
-    many different studies in one process."""
-    import gc
-
-    from jiwoa import pipeline
-    pipeline.clear()
-    jax.clear_caches()
-    gc.collect()
-
-
 def _watch_mappings() -> None:
     global _warned_mappings
     if _warned_mappings:
@@ -365,12 +353,11 @@ def _watch_mappings() -> None:
     held = memory_mappings()
     if held is not None and held[0] >= WARN_MAPPINGS * held[1]:
         _warned_mappings = True
-        import warnings
         warnings.warn(
             f"this process holds {held[0]:,} memory mappings of the {held[1]:,} the system "
             "allows (vm.max_map_count): XLA maps every compiled kernel on pages of its own, and "
             "past the limit the next compile crashes the process. Free the programs no longer "
-            "needed with jiwoa.compilation.release_programs()", RuntimeWarning, stacklevel=3)
+            "needed with jiwoa.pipeline.release_programs()", RuntimeWarning, stacklevel=3)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import gc
 import os
 import queue
 import threading
@@ -39,7 +40,7 @@ import numpy as np
 
 from jiwoa import compilation
 
-__all__ = ["compile", "prefetch", "enabled", "cancel", "clear", "stats"]
+__all__ = ["compile", "prefetch", "enabled", "cancel", "clear", "release_programs", "stats"]
 
 _OFF = ("0", "off", "no", "false")
 
@@ -200,6 +201,17 @@ def clear() -> None:
     cancel()
     with _lock:
         _entries.clear()
+
+
+def release_programs() -> None:
+    """Forget every program compiled in this process (this module's shared programs and JAX's
+    jit caches) so that their executables and memory mappings are freed
+    (:func:`jiwoa.compilation.memory_mappings`); a later call compiles again, or loads from
+    the persistent cache. For notebooks and scripts that run many different studies in one
+    process."""
+    clear()
+    jax.clear_caches()
+    gc.collect()
 
 
 atexit.register(cancel)

@@ -38,7 +38,7 @@ settings.load_profile("jiwoa")
 @pytest.fixture(scope="module", autouse=True)
 def _release_compiled_programs_between_files():
     yield
-    from jiwoa import compilation
+    from jiwoa import compilation, pipeline
     held = compilation.memory_mappings()   # None where not Linux: no such limit to watch
     if held is not None and held[0] > 0.4 * held[1]:
-        compilation.release_programs()
+        pipeline.release_programs()

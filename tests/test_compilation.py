@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import jiwoa
-from jiwoa import algorithms, cli, compilation, core, problems
+from jiwoa import algorithms, cli, compilation, core, pipeline, problems
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -206,7 +206,7 @@ def test_release_programs_frees_the_mappings_of_compiled_programs():
     assert held > count   # each executable maps its kernels on pages of its own
     gc.collect()
     assert compilation.memory_mappings()[0] >= held   # kept by the cache ...
-    compilation.release_programs()
+    pipeline.release_programs()
     assert compilation.memory_mappings()[0] < held    # ... until released
 
 
