@@ -182,18 +182,27 @@ def fly(samples, scene: Scene, *, settings: FlightSettings = FlightSettings(),
         compile: str = "auto"):
     """Fly one planned path ``[M, ndim]`` (scene coordinates): ``(Flight, Reference, report)``."""
     compilation.check_mode(compile)
-    samples = jnp.asarray(samples, scene.lower.dtype)
+    samples = _on_device(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     vehicle = settings.make_vehicle() if vehicle is None else vehicle
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
     return fly_program(_level(compile, 1, n), samples, scene, vehicle, gains, settings, n)
 
 
+def _on_device(x, dtype):
+    """``jnp.asarray(x, dtype)`` with the cast done by NumPy (round to nearest even, as XLA's)
+    and the array put on the device as it is: ``jnp.asarray`` runs an eager program compiled
+    of its own."""
+    if isinstance(x, jax.Array) and x.dtype == dtype:
+        return x
+    return jax.device_put(np.asarray(x).astype(np.dtype(dtype), copy=False))
+
+
 def _check_samples(samples, scene):
     if samples.ndim < 2 or samples.shape[-1] != scene.ndim or samples.shape[-2] < 2:
         raise ValueError(f"samples must have shape [..., num_samples >= 2, {scene.ndim}]; got "
                          f"{tuple(samples.shape)}")
-    if not bool(jnp.all(jnp.isfinite(samples))):
+    if not np.all(np.isfinite(np.asarray(samples))):
         raise ValueError("samples must be finite")
 
 
@@ -209,7 +218,7 @@ def fly_batch(samples, scene: Scene, *, settings: FlightSettings = FlightSetting
               num_steps: int | None = None, compile: str = "auto") -> FlightReport:
     """Fly every path of ``samples [B, M, ndim]`` as one compiled call: reports ``[B]``."""
     compilation.check_mode(compile)
-    samples = jnp.asarray(samples, scene.lower.dtype)
+    samples = _on_device(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     vehicle = settings.make_vehicle() if vehicle is None else vehicle
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
@@ -245,14 +254,14 @@ def _payload_args(samples, scene, payloads, settings, gains, num_steps, compile)
     """Checked arguments ``(level, samples, scene, vehicle, gains, settings, n, payloads)`` of
     the payload programs (ValueErrors name the parameter, before anything compiles)."""
     compilation.check_mode(compile)
-    samples = jnp.asarray(samples, scene.lower.dtype)
+    samples = _on_device(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     payloads = np.asarray(payloads, dtype=np.float64)
     if payloads.ndim != 1 or not np.all(np.isfinite(payloads)) or np.any(payloads < 0):
         raise ValueError(f"payloads must be a 1-D list of finite masses >= 0 kg; got {payloads}")
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
     return (_level(compile, len(payloads), n), samples, scene, settings.make_vehicle(), gains,
-            settings, n, jnp.asarray(payloads, scene.lower.dtype))
+            settings, n, _on_device(payloads, scene.lower.dtype))
 
 
 def _payload_flights(samples, scene, vehicle, gains, settings, num_steps, payloads):
@@ -343,7 +352,7 @@ def fly_monte_carlo(samples, scene: Scene, disturbance: Disturbance, *, num_seed
             or not 0 <= seed < 2**31:
         raise ValueError(f"seed must be an integer in [0, 2^31 - 1]; got {seed!r}")
     check_disturbance(disturbance)
-    samples = jnp.asarray(samples, scene.lower.dtype)
+    samples = _on_device(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     if samples.ndim == 2:
         samples = samples[None]

@@ -313,7 +313,8 @@ def _run_flights(study, scene, results, out, fp, force, progress):
         flights_p, reference, sweep_all = feasibility.payload_flights(
             results[ref].samples[best], scene, flown, settings=settings, num_steps=steps,
             compile=study.compile)
-        flight = jax.tree_util.tree_map(lambda a: a[flown.index(0.0)], flights_p)
+        # on the host: an index into each leaf on the device is a compiled program of its own
+        flight = jax.tree_util.tree_map(lambda a: np.asarray(a)[flown.index(0.0)], flights_p)
         data["best/time"] = np.asarray(flight.time)
         data["best/flown"] = np.asarray(flight.position)
         data["best/planned"] = np.asarray(reference.position)

@@ -325,8 +325,8 @@ def _f(v, digits=3):
 def _markdown(study, scene, summaries, reductions, paper, opt, tasks, env, elapsed,
               flights=None, target=float("nan")) -> str:
     nd = scene.ndim
-    ncyl = int(np.sum(scene.cylinder_mask))
-    nsph = int(np.sum(scene.sphere_mask))
+    ncyl = int(np.sum(np.asarray(scene.cylinder_mask)))
+    nsph = int(np.sum(np.asarray(scene.sphere_mask)))
     lines = [f"# Path planning: {study.name}", ""]
     if study.description:
         lines += [study.description, ""]

@@ -720,9 +720,11 @@ def cast_scene(scene: Scene, dtype: Any) -> Scene:
 
     def cast(leaf):
         arr = np.asarray(leaf)
-        if arr.dtype == np.bool_:
-            return jnp.asarray(arr)
-        return jnp.asarray(arr, dtype=dtype)
+        # cast by NumPy (round to nearest even, as XLA's convert) and put on the device as
+        # it is: jnp.asarray runs an eager program compiled of its own
+        if arr.dtype != np.bool_:
+            arr = arr.astype(np.dtype(dtype), copy=False)
+        return jax.device_put(arr)
 
     return jax.tree_util.tree_map(cast, scene).with_labels(scene)
 
