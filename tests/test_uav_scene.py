@@ -234,6 +234,30 @@ def test_config_scene_tables_parse():
             assert point_distance(p, s) >= float(s.safety_radius), path
 
 
+def test_parsing_the_shipped_scenes_builds_no_xla_program():
+    """A scene's arrays are cast on the host and put on the device as they are: parsing
+    compiles nothing (an eager cast is a program of its own), and the cast equals XLA's."""
+    from jiwoa import compilation
+    from jiwoa.experiments.reproduce import CONFIG_DIR
+    from jiwoa.uav.scene import cast_scene
+    for path in sorted(glob.glob(str(CONFIG_DIR / "plan_*.toml"))):
+        with open(path, "rb") as fh:
+            raw = tomllib.load(fh)
+        before = compilation.compile_count()
+        s32 = parse_scene(raw["scene"], where=path, base_dir=Path(path).parent)
+        with jax.enable_x64(True):
+            s64 = parse_scene(raw["scene"], where=path, base_dir=Path(path).parent,
+                              dtype=np.float64)
+            assert compilation.compile_count() == before, path
+            again = cast_scene(s64, np.float32)
+            for got, leaf in zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(s64)):
+                want = jnp.asarray(leaf, jnp.float32) if leaf.dtype != np.bool_ else leaf
+                assert got.dtype == want.dtype, path
+                np.testing.assert_array_equal(np.asarray(got), np.asarray(want), err_msg=path)
+        for a, b in zip(jax.tree_util.tree_leaves(s32), jax.tree_util.tree_leaves(again)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=path)
+
+
 # ----------------------------------------------------------------------------- random obstacles
 
 RANDOM_KINDS = [("2d", "circle"), ("3d", "sphere"), ("3d", "cylinder"), ("terrain", "sphere"),
