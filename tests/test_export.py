@@ -19,7 +19,7 @@ from jiwoa.cli import main
 from jiwoa.experiments.plan import PlanConfigError, check_plan_export, parse_plan
 from jiwoa.uav import export as ex
 from jiwoa.uav import geodesy as geo
-from jiwoa.uav.path import PathTerms, segment_clearance
+from jiwoa.uav.path import CostParams, PathTerms, segment_clearance
 from jiwoa.uav.plan_result import PlanResult
 from jiwoa.uav.scene import SceneError, parse_scene, scene_origin
 from tests.helpers import toml_text as _toml
@@ -221,15 +221,21 @@ def test_files_round_trip_to_local(tmp_path):
     err_gj = np.abs(geo.geodetic_to_local(lonlat[:, [1, 0, 2]], origin) - local).max()
 
     table = list(csv.DictReader(io.StringIO((tmp_path / "waypoints.csv").read_text())))
-    assert list(table[0]) == ["planner", "index", "x", "y", "z", "lat", "lon", "alt"]
+    assert list(table[0]) == ["planner", "index", "x", "y", "z", "lat", "lon", "alt_amsl",
+                              "alt_ellipsoid"]
+    assert {r["alt_ellipsoid"] for r in table} == {""}   # no geoid undulation: unknown
     xyz = np.array([[float(r[k]) for k in "xyz"] for r in table])
-    llh = np.array([[float(r[k]) for k in ("lat", "lon", "alt")] for r in table])
+    llh = np.array([[float(r[k]) for k in ("lat", "lon", "alt_amsl")] for r in table])
     assert np.abs(xyz - local).max() < 1e-9
     err_csv = np.abs(geo.geodetic_to_local(llh, origin) - local).max()
     for err in (err_plan, err_wpl, err_gj, err_csv):
         assert err < 1e-3
     summary = json.loads((tmp_path / "export.json").read_text())
     assert summary["planners"]["iwoa"]["files"] == ["iwoa.plan", "iwoa.waypoints"]
+    assert summary["datum"] == {"origin_datum": "amsl", "geoid_undulation": None,
+                                "amsl_known": True, "ellipsoidal_known": False}
+    assert f["properties"]["altitude"] == ex.ALTITUDE_AMSL
+    assert len(summary["warnings"]) == 1 and "RFC 7946" in summary["warnings"][0]
 
 
 def test_2d_altitude_and_csv_without_origin(tmp_path):
@@ -242,6 +248,7 @@ def test_2d_altitude_and_csv_without_origin(tmp_path):
     ex.export_results({"pso": _result(pts, "pso")}, scene, tmp_path, "csv", altitude_2d=7.5)
     table = list(csv.DictReader(io.StringIO((tmp_path / "waypoints.csv").read_text())))
     assert len(table) == 2 and {r["z"] for r in table} == {"7.5"} and table[0]["lat"] == ""
+    assert table[0]["alt_amsl"] == table[0]["alt_ellipsoid"] == ""
     p = ex.export_path(pts, parse_scene(SCENE_2D), ORIGIN, altitude_2d=7.5)
     assert np.allclose(geo.geodetic_to_local(p.geodetic, ORIGIN)[:, 2], 7.5, atol=1e-6)
 
@@ -313,3 +320,182 @@ def test_home_is_on_the_ground_under_the_start_in_a_dem_scene():
     assert ground > float(np.asarray(scene.lower)[2]) + 1.0     # the hills lift it off the floor
     np.testing.assert_allclose(home, [start[0], start[1], ground])
     assert start[2] > home[2]                                     # the start is above its home
+
+
+# --------------------------------------------------------------------------- vertical datum
+
+def _export_3d(tmp_path, datum, formats="plan,wpl,geojson,csv"):
+    scene = parse_scene(SCENE_3D)
+    return ex.export_results({"iwoa": _result(_arc_around_sphere())}, scene, tmp_path, formats,
+                             origin=ORIGIN, tolerance=0.5, datum=datum)
+
+
+def _home_altitudes(folder):
+    plan = json.loads((folder / "iwoa.plan").read_text())
+    wpl = (folder / "iwoa.waypoints").read_text().splitlines()[1].split("\t")
+    return plan["mission"]["plannedHomePosition"][2], float(wpl[10])
+
+
+def test_home_altitude_is_above_mean_sea_level_in_every_datum(tmp_path):
+    """The home of a .plan / .waypoints file is read as AMSL by ground stations: an amsl origin
+    writes it so with or without the undulation, an ellipsoidal one converts with N."""
+    home_z = 0.0        # SCENE_3D's home: the box floor under the start (2, 20)
+    n = 47.3
+    cases = {"amsl": geo.Datum(), "amsl+N": geo.Datum("amsl", n),
+             "ellipsoid+N": geo.Datum("ellipsoid", n)}
+    homes, csvs = {}, {}
+    for name, datum in cases.items():
+        out = tmp_path / name.replace("+", "_")
+        _export_3d(out, datum)
+        homes[name] = _home_altitudes(out)
+        csvs[name] = list(csv.DictReader(io.StringIO((out / "waypoints.csv").read_text())))
+    curvature = (2.0 ** 2 + 20.0 ** 2) / (2 * 6.3e6)   # the plane z = 0 rises 32 um above it
+    for name, want in (("amsl", ORIGIN[2]), ("amsl+N", ORIGIN[2]),
+                       ("ellipsoid+N", ORIGIN[2] - n)):
+        for got in homes[name]:
+            assert abs(got - (want + home_z)) < curvature + 1e-6, (name, got)
+    # the mission's altitudes relative to home are the same in every datum
+    rel = [np.array([float(r["alt_amsl"]) for r in csvs[k]]) - homes[k][0] for k in cases]
+    for r in rel[1:]:
+        np.testing.assert_allclose(r, rel[0], atol=1e-6)
+    # with N known, both heights are written and differ by N
+    for name in ("amsl+N", "ellipsoid+N"):
+        d = [float(r["alt_ellipsoid"]) - float(r["alt_amsl"]) for r in csvs[name]]
+        np.testing.assert_allclose(d, n, atol=1e-9)
+
+
+def test_geojson_heights_are_ellipsoidal_where_the_datum_gives_them(tmp_path):
+    n = -31.0
+    got = {}
+    for name, datum in (("amsl", geo.Datum()), ("amsl_n", geo.Datum("amsl", n)),
+                        ("ellipsoid", geo.Datum("ellipsoid"))):
+        data = _export_3d(tmp_path / name, datum, "geojson")
+        f = json.loads((tmp_path / name / "paths.geojson").read_text())["features"][0]
+        got[name] = (np.array(f["geometry"]["coordinates"]), f["properties"]["altitude"],
+                     data["warnings"])
+    assert got["amsl"][1] == ex.ALTITUDE_AMSL and len(got["amsl"][2]) == 1
+    for name in ("amsl_n", "ellipsoid"):
+        assert got[name][1] == ex.ALTITUDE_ELLIPSOIDAL and got[name][2] == []
+    # amsl + N: the ellipsoidal heights are the amsl ones + N (horizontal shift: sub-mm)
+    np.testing.assert_allclose(got["amsl_n"][0][:, 2] - got["amsl"][0][:, 2], n, atol=1e-6)
+    np.testing.assert_allclose(got["amsl_n"][0][:, :2], got["amsl"][0][:, :2], atol=1e-8)
+    # an ellipsoidal origin of the same number: the same coordinates as the amsl one without N
+    np.testing.assert_array_equal(got["ellipsoid"][0], got["amsl"][0])
+
+
+def test_datum_errors_name_the_key_before_anything_is_planned(tmp_path):
+    with pytest.raises(ValueError, match="origin_datum = 'ellipsoid' needs geoid_undulation"):
+        ex.check_export("plan", ORIGIN, datum=geo.Datum("ellipsoid"))
+    ex.check_export("geojson,csv", ORIGIN, datum=geo.Datum("ellipsoid"))   # no home: fine
+    for key, bad, word in (("origin_datum", "wgs84", "one of amsl, ellipsoid"),
+                           ("origin_datum", 3, "one of amsl, ellipsoid"),
+                           ("geoid_undulation", 500.0, r"\[-120, 120\]"),
+                           ("geoid_undulation", float("nan"), "finite"),
+                           ("geoid_undulation", True, "finite"),
+                           ("geoid_undulation", "30", "finite")):
+        with pytest.raises(SceneError, match=f"key '{key}' must be .*{word}"):
+            parse_scene(dict(SCENE_2D, **{key: bad}))
+    raw = dict(SCENE_2D, origin_datum="ellipsoid", geoid_undulation=12.5)
+    parse_scene(raw)
+    from jiwoa.uav.scene import scene_datum
+    assert scene_datum(raw) == geo.Datum("ellipsoid", 12.5)
+    assert scene_datum(SCENE_2D) == geo.Datum()
+    study = parse_plan(dict(PLAN, scene=dict(SCENE_2D, origin_datum="ellipsoid")), "e.toml")
+    with pytest.raises(PlanConfigError, match="e.toml: origin_datum = 'ellipsoid' needs"):
+        check_plan_export(study, "wpl")
+
+
+# --------------------------------------------------------------------------- leg limits
+
+def _semicircle(m=65, radius=6.0, climb=0.0):
+    """Dense samples of a half circle about (20, 20), rising ``climb`` per radian of arc."""
+    ang = np.linspace(np.pi, 0.0, m)
+    return np.stack([20 + radius * np.cos(ang), 20 + radius * np.sin(ang),
+                     4.0 + climb * radius * (np.pi - ang)], -1)
+
+
+def test_turn_limit_holds_at_every_exported_waypoint():
+    """RDP with a loose tolerance cuts a half circle into legs that turn 90 degrees; the
+    re-check thins those stretches again until every waypoint turns within max_turn."""
+    raw = {k: v for k, v in SCENE_2D.items() if k != "obstacles"}
+    raw.update(upper=[40.0, 40.0], goal=[30.0, 30.0])
+    scene = parse_scene(raw)
+    pts = _semicircle()[:, :2]
+    cost = CostParams(max_turn=math.radians(30.0))
+    loose = ex.rdp(pts, 3.0)
+    assert ex.leg_checks(pts[loose], scene, cost).turn.max() > math.radians(60.0)
+    th = ex.thin_certified(pts, scene, 3.0, cost=cost)
+    chk = ex.leg_checks(pts[th.indices], scene, cost)
+    assert th.within_limits and chk.turn_ok.all() and th.limit_refinements > 0
+    assert th.max_turn == pytest.approx(chk.turn.max()) and th.max_turn <= math.radians(30.0)
+    assert th.refinements == 0 and th.deviation <= 3.0
+    assert len(th.indices) < len(pts)
+    # the planner's default limit (60 degrees) allows what 30 degrees refines
+    assert len(ex.thin_certified(pts, scene, 3.0).indices) < len(th.indices)
+
+
+def test_climb_limit_holds_on_every_exported_leg():
+    """A helix within the pitch limit at every dense step has chords that climb too steeply."""
+    raw = {k: v for k, v in SCENE_3D.items() if k != "obstacles"}
+    climb = math.tan(math.radians(44.0))                 # 44 degrees along the arc
+    pts = _semicircle(climb=climb)
+    raw.update(upper=[40.0, 40.0, 40.0], start=pts[0].tolist(), goal=pts[-1].tolist())
+    scene = parse_scene(raw)
+    dense = ex.leg_checks(pts, scene)
+    assert dense.pitch_ok.all() and dense.pitch.max() < math.radians(44.01)
+    chord = ex.leg_checks(pts[[0, len(pts) - 1]], scene)
+    assert not chord.pitch_ok.all()                      # 12 m across, 18 m up: 57 degrees
+    assert len(ex.rdp(pts, 7.0)) == 2                    # what a 7-m tolerance keeps
+    th = ex.thin_certified(pts, scene, 7.0, cost=CostParams(max_turn=math.pi))
+    chk = ex.leg_checks(pts[th.indices], scene, CostParams(max_turn=math.pi))
+    assert th.within_limits and chk.pitch_ok.all() and th.limit_refinements > 0
+    assert th.max_pitch <= math.radians(45.0) and th.deviation <= 7.0
+    assert len(th.indices) < len(pts) // 4
+
+
+def test_above_ground_band_holds_along_every_exported_leg():
+    """Over a hill, a leg between two waypoints sags towards the ground: with the band above
+    ground level the re-check samples every leg and thins the ones that leave the band."""
+    raw = {"kind": "terrain", "lower": [0.0, 0.0, 0.0], "upper": [60.0, 20.0, 40.0],
+           "start": [2.0, 10.0, 9.0], "goal": [58.0, 10.0, 9.0], "safety_radius": 0.5,
+           "altitude": [8.5, 30.0], "altitude_reference": "agl",
+           "terrain": {"a": 0.0, "b": 0.0, "c": 0.0, "d": 0.0, "e": 0.0, "f": 0.0, "g": 0.0,
+                       "amplitude": 0.0, "base": 0.0,
+                       "peaks": [{"center": [30.0, 10.0], "height": 8.0,
+                                  "spread": [10.0, 10.0]}]}}
+    scene = parse_scene(raw)
+    from jiwoa.uav.scene import host_ground
+    x = np.linspace(2.0, 58.0, 129)
+    ground = host_ground(scene, x, np.full_like(x, 10.0))
+    pts = np.stack([x, np.full_like(x, 10.0), ground + 9.0], -1)   # 9 m above the ground
+    dense = ex.leg_checks(pts, scene)
+    assert dense.band_ok.all() and dense.pitch_ok.all()     # the hill climbs at 34 degrees
+    loose = ex.rdp(pts, 2.5)                    # its legs dip to 8.2 m above the ground
+    assert not ex.leg_checks(pts[loose], scene).band_ok.all()
+    th = ex.thin_certified(pts, scene, 2.5)
+    assert th.within_limits and th.limit_refinements > 0 and th.clearance >= 0.5
+    kept = pts[th.indices]
+    fine = np.concatenate([a + np.linspace(0, 1, 400)[:, None] * (b - a)
+                           for a, b in zip(kept[:-1], kept[1:])])
+    agl = fine[:, 2] - host_ground(scene, fine[:, 0], fine[:, 1])
+    # a 400-point brute force agrees, to what the 0.5-m sampling of the check can miss
+    assert agl.min() >= 8.5 - 1e-3
+
+
+@given(st.integers(0, 10_000))
+def test_any_smooth_2d_path_exports_within_its_limits(seed):
+    """Random smooth walks (turning at most 6 degrees a step): the thinned polyline keeps every
+    limit, the start and goal, the tolerance, and fewer waypoints than samples."""
+    rng = np.random.default_rng(seed)
+    raw = {k: v for k, v in SCENE_2D.items() if k != "obstacles"}
+    raw.update(lower=[-200.0, -200.0], upper=[200.0, 200.0], start=[0.0, 0.0],
+               goal=[1.0, 1.0])
+    scene = parse_scene(raw)
+    heading = np.cumsum(rng.uniform(-1, 1, 63) * math.radians(6.0)) + rng.uniform(0, 6.3)
+    pts = np.concatenate([[[0.0, 0.0]], np.cumsum(
+        np.stack([np.cos(heading), np.sin(heading)], -1), axis=0)])
+    cost = CostParams(max_turn=math.radians(float(rng.choice([15.0, 30.0, 60.0]))))
+    th = ex.thin_certified(pts, scene, 1.0, cost=cost)
+    assert th.indices[0] == 0 and th.indices[-1] == len(pts) - 1
+    assert th.within_limits and th.deviation <= 1.0 + 1e-9
+    assert ex.leg_checks(pts[th.indices], scene, cost).turn.max() <= float(cost.max_turn)

@@ -35,7 +35,7 @@ from jiwoa.uav import optimum as optimum_mod
 from jiwoa.uav import grid_plan, planning
 from jiwoa.uav.path import PathTerms
 from jiwoa.uav.scene import (Scene, SceneError, host_clearance, host_ground, parse_scene,
-                              scene_origin)
+                              scene_datum, scene_origin)
 
 __all__ = ["PlanStudy", "FlightStudy", "TaskSettings", "load_plan", "parse_plan", "run_plan",
            "PlanConfigError", "PAPER_KEYS", "GRID_ASTAR", "is_grid_astar", "label", "count_steps",
@@ -126,7 +126,7 @@ def check_plan_export(study: PlanStudy, export: str | Sequence[str],
     ``origin`` (geodetic formats). Returns ``(formats, origin)``."""
     try:
         return export_mod.check_export(export, scene_origin(study.scene_raw), tolerance,
-                                       _altitude_2d(study))
+                                       _altitude_2d(study), scene_datum(study.scene_raw))
     except ValueError as err:
         raise PlanConfigError(f"{study.source}: {err}") from None
 
@@ -212,7 +212,8 @@ def _run_plan(study, out, *, force, progress, export, export_tolerance, shared) 
                 results, scene, out / "export", formats, origin=origin,
                 tolerance=export_tolerance, altitude_2d=_altitude_2d(study),
                 trials={n: best_trial(r) for n, r in results.items()},
-                hover_speed=study.flight.speed if study.flight is not None else 5.0)
+                hover_speed=study.flight.speed if study.flight is not None else 5.0,
+                limits=study.cost_params, datum=scene_datum(study.scene_raw))
     elapsed = time.perf_counter() - started
     return write_outputs(study, scene, results, opt, tasks, out, elapsed, flights)
 

@@ -19,27 +19,100 @@ latitude ``beta`` is re-estimated from each latitude until the latitude changes 
 1e-15 rad (2-3 iterations anywhere from the Earth's centre region outwards; at most 10);
 the height is ``p cos(lat) + Z sin(lat) - a sqrt(1 - e^2 sin^2 lat)``, valid at the poles too.
 Accuracy: below 1e-9 degree in latitude and 1e-6 m in height for heights from -10 km to
-100 km (``tests/test_export.py`` checks round trips at 1e-9 deg). The origin's altitude is
-read as an ellipsoidal height; the exporters (:mod:`jiwoa.uav.export`) write altitudes in
-the same datum, relative to a home position where the file format allows it.
+100 km (``tests/test_export.py`` checks round trips at 1e-9 deg).
+
+**Vertical datum** (:class:`Datum`). A scene's origin altitude is read, by default, as a height
+above mean sea level (``"amsl"``: what a map, a survey or a ground station gives), or as an
+ellipsoidal height (``"ellipsoid"``: what a GNSS receiver reports raw). The two differ by the
+geoid undulation ``N`` (``h = H + N``; between about -107 and +86 m on Earth, EGM2008), which
+jiwoa does not model: a scene may give it (``geoid_undulation``, metres, read off a geoid
+model for the origin) and is otherwise missing the one height that needs it. The conversions
+above need an ellipsoidal origin: an ``"amsl"`` origin is placed at ``H + N`` (``H`` where N is
+not given: the horizontal positions move by at most |N| x distance / Earth radius, 1.7 cm at
+1 km for |N| = 107 m, and every height *relative* to the origin is unchanged). Heights above
+mean sea level are then ``h - N`` (N taken constant over the scene: it changes by well under
+a metre over a few kilometres), ellipsoidal heights ``h``; which of them are known is
+:attr:`Datum.amsl_known` and :attr:`Datum.ellipsoidal_known`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 __all__ = ["WGS84_A", "WGS84_F", "WGS84_B", "WGS84_E2", "check_origin", "geodetic_to_ecef",
            "ecef_to_geodetic", "ecef_to_enu", "enu_to_ecef", "local_to_geodetic",
-           "geodetic_to_local", "enu_rotation"]
+           "geodetic_to_local", "enu_rotation", "DATUMS", "MAX_UNDULATION", "Datum",
+           "check_datum"]
 
 WGS84_A = 6378137.0                   # semi-major axis, m
 WGS84_F = 1.0 / 298.257223563         # flattening
 WGS84_B = WGS84_A * (1.0 - WGS84_F)   # semi-minor axis, m (6356752.314245...)
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared
 _EP2 = WGS84_E2 / (1.0 - WGS84_E2)    # second eccentricity squared
+DATUMS = ("amsl", "ellipsoid")       # what a scene origin's altitude is a height above
+MAX_UNDULATION = 120.0               # |N| accepted, metres (the geoid: -107 to +86 m)
+
+
+class Datum(NamedTuple):
+    """The vertical datum of a scene origin's altitude (module docstring).
+
+    kind: ``"amsl"`` (height above mean sea level, the default) or ``"ellipsoid"``;
+    undulation: the geoid undulation N at the origin in metres (``h = H + N``), or None when
+    not given.
+    """
+
+    kind: str = "amsl"
+    undulation: float | None = None
+
+    @property
+    def _n(self) -> float:
+        return 0.0 if self.undulation is None else float(self.undulation)
+
+    @property
+    def amsl_known(self) -> bool:
+        """Heights above mean sea level are exact (an amsl origin, or N given)."""
+        return self.kind == "amsl" or self.undulation is not None
+
+    @property
+    def ellipsoidal_known(self) -> bool:
+        """Ellipsoidal heights are exact (an ellipsoidal origin, or N given)."""
+        return self.kind == "ellipsoid" or self.undulation is not None
+
+    def ellipsoidal_origin(self, origin: Any) -> np.ndarray:
+        """The origin with its altitude as the ellipsoidal height the conversions use (an
+        amsl origin: ``H + N``, ``H`` when N is not given)."""
+        o = check_origin(origin).copy()
+        if self.kind == "amsl":
+            o[2] += self._n
+        return o
+
+    def amsl(self, h: Any) -> np.ndarray:
+        """Heights above mean sea level of heights ``h`` computed about
+        :meth:`ellipsoidal_origin` (``h - N``); meaningful where :attr:`amsl_known`."""
+        return np.asarray(h, dtype=np.float64) - self._n
+
+    def describe(self) -> dict:
+        """The datum as written in exports."""
+        return {"origin_datum": self.kind, "geoid_undulation": self.undulation,
+                "amsl_known": self.amsl_known, "ellipsoidal_known": self.ellipsoidal_known}
+
+
+def check_datum(kind: Any = "amsl", undulation: Any = None) -> Datum:
+    """A :class:`Datum` from its parts, or a ValueError naming the parameter and the accepted
+    values (kind in :data:`DATUMS`; undulation None or a finite number of metres within
+    +-:data:`MAX_UNDULATION`)."""
+    if kind not in DATUMS:
+        raise ValueError(f"origin_datum must be one of {', '.join(DATUMS)}; got {kind!r}")
+    if undulation is not None:
+        ok = isinstance(undulation, (int, float)) and not isinstance(undulation, bool)
+        if not (ok and math.isfinite(undulation) and abs(undulation) <= MAX_UNDULATION):
+            raise ValueError(f"geoid_undulation must be a finite number of metres in "
+                             f"[-{MAX_UNDULATION:g}, {MAX_UNDULATION:g}]; got {undulation!r}")
+        undulation = float(undulation)
+    return Datum(str(kind), undulation)
 
 
 def check_origin(origin: Any, name: str = "origin") -> np.ndarray:

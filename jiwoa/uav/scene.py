@@ -86,14 +86,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from jiwoa.numerics import resolve_dtype, safe_sqrt
+from jiwoa.uav.geodesy import Datum, check_datum
 from jiwoa.uav.dem import (DEFAULT_TILE, Dem, DemError, extent, height as dem_height,
                            host_distance, make_dem, read_raster)
 
 __all__ = ["Scene", "Terrain", "SceneError", "KINDS", "parse_scene", "scene_to_dict",
            "ground_height", "terrain_lipschitz", "check_endpoint", "cast_scene", "FAR",
-           "scene_origin", "scene_ground", "surface_height", "host_clearance", "host_ground",
-           "ground_range", "altitude_z_range", "band_text", "ALTITUDE_REFERENCES", "slot_loop",
-           "bucket_scene", "pad_scene", "bucket_slots", "SLOT_MINIMUM", "SLOT_BLOCK",
+           "scene_origin", "scene_datum", "scene_ground", "surface_height", "host_clearance",
+           "host_ground", "ground_range", "altitude_z_range", "band_text", "ALTITUDE_REFERENCES",
+           "slot_loop", "bucket_scene", "pad_scene", "bucket_slots", "SLOT_MINIMUM", "SLOT_BLOCK",
            "static_flags", "data_flags"]
 
 KINDS = ("2d", "3d", "terrain", "warehouse", "dem")
@@ -503,7 +504,7 @@ def _check_keys(raw: Mapping, accepted: tuple[str, ...], where: str):
 
 _SCENE_KEYS = ("kind", "name", "lower", "upper", "start", "goal", "safety_radius", "altitude",
                "altitude_reference", "obstacles", "random", "terrain", "warehouse", "capacity",
-               "origin", "dem")
+               "origin", "origin_datum", "geoid_undulation", "dem")
 _OBSTACLE_KEYS = ("shape", "center", "radius", "height", "base")
 _RANDOM_KEYS = ("shape", "count", "radius", "height", "seed", "clearance")
 _TERRAIN_KEYS = ("a", "b", "c", "d", "e", "f", "g", "scale", "amplitude", "base", "peaks",
@@ -525,13 +526,16 @@ def parse_scene(raw: Mapping, where: str = "scene", dtype: Any = np.float32,
     Raises :class:`SceneError` naming the key for anything invalid, including a start or goal
     outside the box, outside the altitude band, or within ``safety_radius`` of an obstacle or
     of the ground. An optional ``origin = [lat_deg, lon_deg, alt_m]`` places the local frame
-    (x east, y north, z up, metres) on the WGS-84 ellipsoid for exports; it is validated here
-    and read with :func:`scene_origin` (the :class:`Scene` pytree does not hold it).
+    (x east, y north, z up, metres) on the WGS-84 ellipsoid for exports, its altitude above
+    mean sea level unless ``origin_datum = "ellipsoid"``, with an optional
+    ``geoid_undulation`` (metres); they are validated here and read with :func:`scene_origin`
+    and :func:`scene_datum` (the :class:`Scene` pytree does not hold them).
     ``base_dir``: the folder a relative ``[dem] path`` is read from (the scene
     file's; default: the working directory).
     """
     _check_keys(raw, _SCENE_KEYS, where)
     scene_origin(raw, where)  # validated here, kept host-side (not a Scene field)
+    scene_datum(raw, where)
     kind = raw.get("kind", "2d")
     if kind not in KINDS:
         _fail(where, f"key 'kind' must be one of {', '.join(KINDS)}; got {kind!r}")
@@ -958,8 +962,9 @@ def scene_to_dict(scene: Scene) -> dict:
 
 def scene_origin(raw: Mapping, where: str = "scene") -> np.ndarray | None:
     """The optional ``origin = [lat_deg, lon_deg, alt_m]`` of a scene table: the WGS-84
-    geodetic position of the local frame's (0, 0, 0) (x east, y north, z up; altitude read as
-    an ellipsoidal height, :mod:`jiwoa.uav.geodesy`), as float64 ``[3]``, or None when absent.
+    geodetic position of the local frame's (0, 0, 0) (x east, y north, z up; the altitude in
+    the datum of :func:`scene_datum`, :mod:`jiwoa.uav.geodesy`), as float64 ``[3]``, or None
+    when absent.
     Host-side only (no :class:`Scene` field: it does not change a plan); :class:`SceneError`
     naming the key and the accepted ranges (lat in [-90, 90], lon in [-180, 180], alt finite)."""
     if not isinstance(raw, Mapping) or "origin" not in raw:
@@ -978,3 +983,18 @@ def scene_origin(raw: Mapping, where: str = "scene") -> np.ndarray | None:
     if not math.isfinite(alt):
         _fail(where, f"key 'origin': altitude must be a finite number of metres; got {alt}")
     return np.array([lat, lon, alt], dtype=np.float64)
+
+
+def scene_datum(raw: Mapping, where: str = "scene") -> Datum:
+    """The vertical datum of the scene's origin altitude (:class:`jiwoa.uav.geodesy.Datum`):
+    ``origin_datum = "amsl"`` (default: height above mean sea level) or ``"ellipsoid"``, and
+    the optional ``geoid_undulation`` N in metres (``h = H + N``). Host-side only, like
+    :func:`scene_origin`; :class:`SceneError` naming the key and the accepted values."""
+    raw = raw if isinstance(raw, Mapping) else {}
+    kind, n = raw.get("origin_datum", "amsl"), raw.get("geoid_undulation")
+    for key, value in (("origin_datum", (kind, None)), ("geoid_undulation", ("amsl", n))):
+        try:
+            check_datum(*value)
+        except ValueError as err:
+            _fail(where, f"key '{key}' {str(err).split(' ', 1)[1]}")
+    return check_datum(kind, n)
