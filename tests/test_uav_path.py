@@ -19,8 +19,8 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from jiwoa.uav import path
-from jiwoa.uav.path import (ALTITUDE_FLOOR, CostParams, PathConfig, PathTerms, decode, encode,
-                            evaluate, path_problem)
+from jiwoa.uav.path import (ALTITUDE_FLOOR, CostParams, PathConfig, PathTerms, decision_bounds,
+                            decode, encode, evaluate, path_problem)
 from jiwoa.uav.scene import parse_scene
 from tests.reference import path_np
 
@@ -28,6 +28,7 @@ N_WAY, N_SAMP = 4, 32
 CFG = PathConfig(num_waypoints=N_WAY, num_samples=N_SAMP)  # default frame and spline
 CFG_LINE = PathConfig(num_waypoints=N_WAY, num_samples=N_SAMP, frame="line")
 CFG_ABS = PathConfig(num_waypoints=N_WAY, num_samples=N_SAMP, frame="absolute")
+CFG_SPH = PathConfig(num_waypoints=N_WAY, num_samples=N_SAMP, frame="spherical")
 CFG_CTRL = PathConfig(num_waypoints=N_WAY, num_samples=N_SAMP, spline="control")
 PARAMS = CostParams()
 FIELDS = PathTerms._fields
@@ -125,6 +126,11 @@ def random_x(rng, scene, config=CFG, batch=BATCH):
     """Decision vectors of mixed scale: near the straight line (often feasible) up to far out
     of the box; for the absolute frame, waypoints near the line likewise."""
     ext = (np.asarray(scene.upper, float) - np.asarray(scene.lower, float))[: scene.ndim]
+    if config.frame == "spherical":   # inside the box and up to twice beyond it
+        lo, hi = decision_bounds(scene, config)
+        mid, half = (lo + hi) / 2, (hi - lo) / 2
+        sig = np.array([0.05, 0.3, 1.0, 2.0])[np.arange(batch) % 4][:, None]
+        return mid + rng.uniform(-1, 1, size=(batch, len(lo))) * sig * half
     if config.frame == "perpendicular":
         ext = np.array([np.hypot(*ext[:2])] + ([ext[2]] if scene.ndim == 3 else []))
     sig = np.array([0.003, 0.02, 0.1, 0.4])[np.arange(batch) % 4][:, None, None]
@@ -196,8 +202,8 @@ def test_terms_equal_oracle_float64(kind):
             compare(eval_batch(X, scene, PARAMS, CFG), X, scene, np.float64)
 
 
-@pytest.mark.parametrize("config", [CFG_LINE, CFG_ABS, CFG_CTRL], ids=lambda c: c.frame + "-"
-                         + c.spline)
+@pytest.mark.parametrize("config", [CFG_LINE, CFG_ABS, CFG_SPH, CFG_CTRL],
+                         ids=lambda c: c.frame + "-" + c.spline)
 def test_other_frames_splines_and_cost_params_equal_oracle(config):
     scene = SCENES["3d"]
     rng = np.random.default_rng(3)
@@ -226,8 +232,8 @@ def test_straight_line_is_feasible_and_matches_oracle(kind):
 def test_decode_and_encode_every_frame(kind):
     scene = SCENES[kind]
     sc = path_np.scene_arrays(scene)
-    for config in (CFG, CFG_LINE, CFG_ABS):
-        x = random_x(np.random.default_rng(1), scene, config, batch=1)[0]
+    for config in (CFG, CFG_LINE, CFG_ABS, CFG_SPH):
+        x = random_x(np.random.default_rng(1), scene, config, batch=2)[0]
         nodes = np.asarray(decode(jnp.asarray(x, jnp.float32), scene, config))
         ref = path_np.decode(x, sc, N_WAY, config.frame)
         assert nodes.shape == (N_WAY + 2, 3)
@@ -243,6 +249,38 @@ def test_decode_and_encode_every_frame(kind):
     np.testing.assert_allclose(along, np.arange(1, N_WAY + 1) / (N_WAY + 1), atol=1e-12)
     np.testing.assert_allclose(np.asarray(decode(jnp.asarray(x, jnp.float32), scene, CFG))[1:-1],
                                way, atol=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["2d", "3d"])
+def test_the_spherical_box_keeps_the_node_polygon_within_the_limits(kind):
+    """Inside its box, the spherical encoding turns by at most max_turn at every waypoint but
+    the last (whose leg to the goal is not a decision) and climbs by at most max_pitch on
+    every leg it decodes; no turn and the line's climb is the straight line to the goal."""
+    scene = SCENES[kind]
+    params = CostParams(max_turn=0.7, max_pitch=0.3)
+    lo, hi = decision_bounds(scene, CFG_SPH, params)
+    k = scene.ndim
+    assert np.all(lo[0::k] == 0) and hi[1] == pytest.approx(np.pi / 2)
+    np.testing.assert_allclose(hi[k + 1::k], 0.7)
+    if k == 3:
+        np.testing.assert_allclose(hi[2::k], 0.3)
+    X = np.random.default_rng(5).uniform(lo, hi, size=(64, len(lo)))
+    sc = path_np.scene_arrays(scene)
+    for x in X:
+        nodes = path_np.decode(x, sc, N_WAY, "spherical")
+        legs = np.diff(nodes[:-1], axis=0)                   # start .. last waypoint
+        head = np.arctan2(legs[:, 1], legs[:, 0])
+        turn = np.abs(np.angle(np.exp(1j * np.diff(head))))
+        assert turn.max() <= 0.7 + 1e-9
+        climb = np.arctan2(np.abs(legs[:, 2]), np.hypot(legs[:, 0], legs[:, 1]))
+        assert climb.max() <= 0.3 + 1e-9
+    s, g = sc["start"], sc["goal"]
+    climb = [np.arctan2(g[2] - s[2], np.hypot(*(g - s)[:2]))] if k == 3 else []
+    straight = np.tile([hi[0] / 2, 0.0] + climb, N_WAY)   # no turn, the line's climb
+    way = path_np.decode(straight, sc, N_WAY, "spherical")[1:-1]
+    along = (way - s) @ (g - s) / np.sum((g - s) ** 2)
+    assert np.abs(way - s - along[:, None] * (g - s)).max() < 1e-9
+    assert np.all(np.diff(along) > 0)
 
 
 # ----------------------------------------------------------------------------- brute force

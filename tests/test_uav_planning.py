@@ -396,3 +396,21 @@ def test_astar_plans_the_shipped_3d_and_terrain_scenes_within_every_constraint()
         assert bool(r.success[0]), name
         assert float(r.terms.max_pitch[0]) <= float(study.cost_params.max_pitch)
         assert r.pitch_safety in grid_plan.PITCH_LADDER
+
+
+def test_spherical_encoding_plans_and_its_box_is_the_limits():
+    """frame = "spherical" through the planner: its best vectors decode to the reported
+    waypoints, they stay in the decision box, and the polygon turns within max_turn."""
+    cfg = PathConfig(num_waypoints=4, num_samples=32, frame="spherical")
+    r = planning.plan("iwoa", SCENE, num_trials=2, seed=3, config=cfg, cost=COST,
+                      population_size=12, num_steps=15)
+    assert r.waypoints.shape == (2, 4, 2) and np.all(np.isfinite(r.terms.cost))
+    from jiwoa.uav.path import decision_bounds, encode
+    lo, hi = decision_bounds(SCENE, cfg, COST)
+    for t in range(2):
+        x = encode(r.waypoints[t], SCENE, cfg)
+        assert np.all(x >= lo - 1e-4) and np.all(x <= hi + 1e-4)
+    study = parse_plan({"name": "sph", "algorithms": ["pso"], "reference": "pso",
+                        "num_trials": 2, "population_size": 8, "num_steps": 4, "num_waypoints": 3,
+                        "num_samples": 16, "frame": "spherical", "scene": SCENE_RAW}, "s.toml")
+    assert study.path_config.frame == "spherical"

@@ -4,8 +4,10 @@ Decision vector (what an optimiser sees): ``num_waypoints`` ordered waypoints be
 and the goal, flattened. By default (``frame="perpendicular"``) waypoint i sits on the normal
 plane of the straight start-goal line at i / (n + 1) of the way and the vector holds its
 offsets there: ``[num_waypoints]`` numbers in 2-D (horizontal offset), ``[2 num_waypoints]``
-in 3-D (horizontal and vertical); ``"line"`` gives free offsets ``[num_waypoints * ndim]`` and
-``"absolute"`` world coordinates (:func:`decode`). The trajectory is the cubic B-spline through
+in 3-D (horizontal and vertical); ``"line"`` gives free offsets ``[num_waypoints * ndim]``,
+``"absolute"`` world coordinates, and ``"spherical"`` the spherical-vector encoding of SPSO
+(Phung and Ha, Applied Soft Computing 2021): each leg from the previous node as its length,
+its heading relative to the previous leg's and its climb angle (:func:`decode`). The trajectory is the cubic B-spline through
 start, waypoints and goal (section 5.2; ``spline="interpolate"``), or the one with them as its
 control points (``"control"``: the printed formula read literally), evaluated at
 ``num_samples`` points by a constant matrix of :mod:`jiwoa.uav.spline`.
@@ -110,11 +112,12 @@ from jiwoa.uav.scene import (Scene, altitude_z_range, bucket_scene, data_flags, 
 
 __all__ = ["PathConfig", "CostParams", "PathTerms", "PathData", "PathCost", "evaluate",
            "decode", "encode", "evaluate_nodes", "path_problem", "FRAMES", "ALTITUDE_FLOOR", "AHP_WEIGHTS",
-           "ground_rows"]
+           "ground_rows", "decision_bounds", "SPHERICAL_LENGTH"]
 
 AHP_WEIGHTS = (0.3531, 0.4519, 0.1950)  # section 5.5
 ALTITUDE_FLOOR = 1e-2  # floor of F3's denominator 1 - cos(.)
-FRAMES = ("perpendicular", "line", "absolute")
+FRAMES = ("perpendicular", "line", "absolute", "spherical")
+SPHERICAL_LENGTH = 1.5  # spherical legs: length in [0, 1.5 x the box diagonal / (n + 1)]
 SPLINES = ("control", "interpolate")
 TURN_TOLERANCE = 1e-5  # segments shorter than this x the box diagonal turn by 0
 OFFSET = 0.5
@@ -202,7 +205,8 @@ class PathTerms(NamedTuple):
 
 
 def waypoint_dims(scene: Scene, config: PathConfig) -> int:
-    """Decision numbers per waypoint: ``ndim``, or for ``frame="perpendicular"`` ndim - 1."""
+    """Decision numbers per waypoint: ``ndim``, or for ``frame="perpendicular"`` ndim - 1
+    (``"spherical"``: length and heading, and in 3-D the climb)."""
     return scene.ndim - 1 if config.frame == "perpendicular" else scene.ndim
 
 
@@ -241,22 +245,49 @@ def decode(x: jax.Array, scene: Scene, config: PathConfig) -> jax.Array:
     start-goal line at i / (n + 1) of the way; the vector holds its horizontal offset along
     the normal (and, in 3-D, its vertical offset), so the origin is the straight line and the
     waypoints stay ordered. ``"line"``: free offsets (every axis) from the same points;
-    ``"absolute"``: world coordinates.
+    ``"absolute"``: world coordinates. ``"spherical"``: waypoint i = waypoint i-1 (the start
+    for i = 1) + ``r_i (cos phi_i cos theta_i, cos phi_i sin theta_i, sin phi_i)`` with
+    ``x_i = (r_i, psi_i[, phi_i])``, the heading ``theta_i = theta_0 + psi_1 + ... + psi_i``
+    (theta_0: the start-goal line's horizontal heading) and the climb angle phi_i (2-D: 0).
+    ``|psi_i|`` for i >= 2 is the turn at waypoint i-1 and ``|phi_i|`` the climb of the leg,
+    so a box within the limits (:func:`decision_bounds`) keeps the node polygon's turns and
+    climbs inside them; the turn at the last waypoint (towards the goal) is left to the cost.
     """
     n = config.num_waypoints
     k = waypoint_dims(scene, config)
     start = scene.start.astype(x.dtype)
     goal = scene.goal.astype(x.dtype)
+    if config.frame == "spherical":
+        way = _spherical_waypoints(x.reshape(n, k), start, goal, scene.ndim)
+        return jnp.concatenate([start[None], way, goal[None]], axis=0)
     base, axes = _frame(start, goal, scene.ndim, config, jnp)
     way = base + x.reshape(n, k) @ axes
     return jnp.concatenate([start[None], way, goal[None]], axis=0)
+
+
+def _heading0(start, goal, xp):
+    """The start-goal line's horizontal heading (0 where it is vertical)."""
+    return xp.arctan2(goal[1] - start[1], goal[0] - start[0])
+
+
+def _spherical_waypoints(x, start, goal, ndim: int):
+    """``[n, 3]`` waypoints of spherical legs ``x [n, 2 or 3]`` from ``start`` (:func:`decode`)."""
+    theta = _heading0(start, goal, jnp) + jnp.cumsum(x[:, 1])
+    r = x[:, 0]
+    if ndim == 3:
+        flat, up = r * jnp.cos(x[:, 2]), r * jnp.sin(x[:, 2])
+    else:
+        flat, up = r, jnp.zeros_like(r)
+    steps = jnp.stack([flat * jnp.cos(theta), flat * jnp.sin(theta), up], axis=-1)
+    return start[None] + jnp.cumsum(steps, axis=0)
 
 
 def encode(waypoints, scene: Scene, config: PathConfig, xp=np):
     """Waypoints ``[n, ndim or 3]`` (world coordinates) -> the decision vector.
 
     For ``perpendicular`` frames the waypoints are projected on their normal planes' axes
-    (their along-line position is fixed by the frame).
+    (their along-line position is fixed by the frame). ``spherical``: each leg's length,
+    heading change (wrapped to (-pi, pi]) and climb angle.
     """
     dt = np.float64 if xp is np else scene.start.dtype
     way = xp.asarray(waypoints, dtype=dt)
@@ -264,6 +295,16 @@ def encode(waypoints, scene: Scene, config: PathConfig, xp=np):
         way = xp.concatenate([way, xp.zeros((way.shape[0], 1), dt)], axis=1)
     start = xp.asarray(scene.start, dtype=dt)
     goal = xp.asarray(scene.goal, dtype=dt)
+    if config.frame == "spherical":
+        d = xp.diff(xp.concatenate([start[None], way], axis=0), axis=0)
+        flat = xp.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        theta = xp.arctan2(d[:, 1], d[:, 0])
+        prev = xp.concatenate([_heading0(start, goal, xp)[None], theta[:-1]])
+        turn = xp.arctan2(xp.sin(theta - prev), xp.cos(theta - prev))
+        cols = [xp.sqrt(flat ** 2 + d[:, 2] ** 2), turn]
+        if scene.ndim == 3:
+            cols.append(xp.arctan2(d[:, 2], flat))
+        return xp.stack(cols, axis=-1).reshape(-1)
     base, axes = _frame(start, goal, scene.ndim, config, xp)
     return ((way - base) @ axes.T).reshape(-1)
 
@@ -680,7 +721,8 @@ class PathCost:
         return evaluate(x, data.scene, data.params, self.config).cost
 
 
-def decision_bounds(scene: Scene, config: PathConfig) -> tuple[np.ndarray, np.ndarray]:
+def decision_bounds(scene: Scene, config: PathConfig,
+                    params: CostParams | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Box of the decision vector.
 
     ``"absolute"``: the scene box per waypoint (z: the altitude band). ``"line"``: offsets of
@@ -692,7 +734,15 @@ def decision_bounds(scene: Scene, config: PathConfig) -> tuple[np.ndarray, np.nd
     itself (AMSL) or, above ground level, from the lowest ground plus H_min to the highest
     ground plus H_max (certified bounds over the box), clipped to the box: every z where some
     (x, y) of the box is inside the AGL band.
+    ``"spherical"``: leg lengths in ``[0, SPHERICAL_LENGTH x the box diagonal / (n + 1)]``
+    (paths of n + 1 legs up to 1.5 diagonals long; the box holds for any start and goal of the
+    scene, as pick tasks need), the first heading within +-90 degrees of the start-goal line,
+    every later heading change within ``params.max_turn`` and every climb within
+    ``params.max_pitch`` (default :class:`CostParams`): the box itself keeps the node
+    polygon's turns and climbs.
     """
+    if config.frame == "spherical":
+        return _spherical_bounds(scene, config, CostParams() if params is None else params)
     lo = np.asarray(scene.lower, dtype=np.float64)[: scene.ndim].copy()
     hi = np.asarray(scene.upper, dtype=np.float64)[: scene.ndim].copy()
     if scene.ndim == 3:
@@ -707,6 +757,21 @@ def decision_bounds(scene: Scene, config: PathConfig) -> tuple[np.ndarray, np.nd
         hi = np.asarray(half)
         lo = -hi
     return np.tile(lo, config.num_waypoints), np.tile(hi, config.num_waypoints)
+
+
+def _spherical_bounds(scene: Scene, config: PathConfig, params: CostParams):
+    n = config.num_waypoints
+    diag = float(np.linalg.norm(np.asarray(scene.upper, dtype=np.float64)[: scene.ndim]
+                                - np.asarray(scene.lower, dtype=np.float64)[: scene.ndim]))
+    reach = SPHERICAL_LENGTH * diag / (n + 1)
+    turn = float(params.max_turn)
+    hi = [np.array([reach, turn] + ([float(params.max_pitch)] if scene.ndim == 3 else []))
+          for _ in range(n)]
+    hi[0][1] = math.pi / 2
+    hi = np.concatenate(hi)
+    lo = -hi
+    lo[0::scene.ndim] = 0.0
+    return lo, hi
 
 
 def path_problem(scene: Scene, config: PathConfig = PathConfig(),
@@ -727,7 +792,7 @@ def path_problem(scene: Scene, config: PathConfig = PathConfig(),
     if not isinstance(config, PathConfig):
         raise TypeError(f"config must be a PathConfig; got {type(config).__name__}")
     check_cost_params(params)
-    lo, hi = decision_bounds(scene, config)
+    lo, hi = decision_bounds(scene, config, params)
     dt = np.asarray(scene.lower).dtype
     return Problem(fitness=PathCost(config), lower=jnp.asarray(lo, dt), upper=jnp.asarray(hi, dt),
                    name=f"path ({scene.ndim}-D)", data=PathData(

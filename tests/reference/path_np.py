@@ -90,6 +90,15 @@ def decode(x, sc: dict, num_waypoints: int, frame: str = "perpendicular") -> np.
         way = on_line + x[:, :1] * normal[None]
         if nd == 3:
             way[:, 2] += x[:, 1]
+    elif frame == "spherical":   # leg by leg: length, heading change, climb angle
+        heading = math.atan2(goal[1] - start[1], goal[0] - start[0])
+        p = np.array(start, dtype=np.float64)
+        for i in range(n):
+            heading += x[i, 1]
+            climb = x[i, 2] if nd == 3 else 0.0
+            p = p + x[i, 0] * np.array([math.cos(climb) * math.cos(heading),
+                                        math.cos(climb) * math.sin(heading), math.sin(climb)])
+            way[i] = p
     else:
         raise ValueError(frame)
     return np.vstack([start[None], way, goal[None]])
