@@ -16,7 +16,7 @@ optional many-task section under ``[tasks]`` and the scene under ``[scene]`` (se
     compile = "auto"             # XLA optimisation level: "auto", "fast" or "full"
     num_waypoints = 8
     num_samples = 128
-    frame = "perpendicular"      # or "line", "absolute" (jiwoa.uav.path.decode)
+    frame = "perpendicular"      # or "line", "absolute", "spherical" (jiwoa.uav.path.decode)
     spline = "interpolate"       # or "control"
     astar_cell = 1.0             # grid spacing of A* (world units)
     astar_margin = 2.0           # extra inflation of A*'s grid (default: cost d_min)
