@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from pymavlink import mavwp
 
 from jiwoa.cli import main
 from jiwoa.experiments.plan import PlanConfigError, check_plan_export, parse_plan
@@ -499,3 +500,27 @@ def test_any_smooth_2d_path_exports_within_its_limits(seed):
     assert th.indices[0] == 0 and th.indices[-1] == len(pts) - 1
     assert th.within_limits and th.deviation <= 1.0 + 1e-9
     assert ex.leg_checks(pts[th.indices], scene, cost).turn.max() <= float(cost.max_turn)
+
+
+def test_mavlink_reads_the_waypoints_file_as_written(tmp_path):
+    """pymavlink (MAVLink's own reference library) loads the .waypoints file: the home item
+    first (frame 0, its altitude above mean sea level), then takeoff, waypoints and land in
+    frame 3, at the latitudes, longitudes and relative altitudes of the exported polyline."""
+    n = 47.3
+    data = _export_3d(tmp_path, geo.Datum("amsl", n), "wpl")
+    info = data["planners"]["iwoa"]
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(tmp_path / "iwoa.waypoints")) == info["num_waypoints"] + 2
+    items = [loader.wp(i) for i in range(loader.count())]
+    home = items[0]
+    assert (home.frame, home.command, home.current) == (0, 16, 1)
+    assert abs(home.z - ORIGIN[2]) < 1e-4                   # AMSL: the origin's own altitude
+    assert [it.command for it in items[1:]] == [22] + [16] * (info["num_waypoints"] - 1) + [21]
+    assert {it.frame for it in items[1:]} == {3} and all(it.autocontinue for it in items)
+    local = _arc_around_sphere()[info["sample_indices"]]
+    ell = geo.Datum("amsl", n).ellipsoidal_origin(ORIGIN)
+    llh = geo.local_to_geodetic(local, ell)
+    home_h = geo.local_to_geodetic(ex.home_point(parse_scene(SCENE_3D), local[0]), ell)[2]
+    got = np.array([[it.x, it.y, it.z] for it in items[1:-1]])
+    np.testing.assert_allclose(got[:, :2], llh[:, :2], atol=1e-9)
+    np.testing.assert_allclose(got[:, 2], llh[:, 2] - home_h, atol=1e-5)
