@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["default_float_dtype", "resolve_dtype", "float_dtype", "safe_sqrt", "safe_norm",
-           "safe_norm_rows", "safe_normalize", "safe_atan2", "dot3", "cross3"]
+           "safe_norm_rows", "safe_normalize", "safe_atan2", "dot3", "cross3", "device_array"]
 
 
 _X64_MESSAGE = (
@@ -63,6 +63,20 @@ def _checked_float(dtype: Any, accepts: Any, accepted: str) -> np.dtype:
     if dt.itemsize == 8 and not jax.config.jax_enable_x64:
         raise ValueError(_X64_MESSAGE)
     return dt
+
+
+def device_array(x: Any, dtype: Any) -> jax.Array:
+    """``x`` as a device array of ``dtype`` (booleans stay booleans), the cast done by NumPy
+    (round to nearest even, as XLA's convert) and the result put on the device as it is:
+    ``jnp.asarray(x, dtype)`` would run an eager program compiled of its own. A jax array
+    already of ``dtype`` is returned as it is."""
+    dt = np.dtype(dtype)
+    if isinstance(x, jax.Array) and x.dtype == dt:
+        return x
+    arr = np.asarray(x)
+    if arr.dtype != np.bool_:
+        arr = arr.astype(dt, copy=False)
+    return jax.device_put(arr)
 
 
 def resolve_dtype(dtype: Any = None) -> np.dtype:

@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jiwoa import compilation
+from jiwoa.numerics import device_array
 from jiwoa.dynamics import reference as reference_mod
 from jiwoa.dynamics.disturbance import Disturbance, check_disturbance, prune
 from jiwoa.dynamics.rollout import rollout as _rollout
@@ -182,20 +183,11 @@ def fly(samples, scene: Scene, *, settings: FlightSettings = FlightSettings(),
         compile: str = "auto"):
     """Fly one planned path ``[M, ndim]`` (scene coordinates): ``(Flight, Reference, report)``."""
     compilation.check_mode(compile)
-    samples = _on_device(samples, scene.lower.dtype)
+    samples = device_array(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     vehicle = settings.make_vehicle() if vehicle is None else vehicle
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
     return fly_program(_level(compile, 1, n), samples, scene, vehicle, gains, settings, n)
-
-
-def _on_device(x, dtype):
-    """``jnp.asarray(x, dtype)`` with the cast done by NumPy (round to nearest even, as XLA's)
-    and the array put on the device as it is: ``jnp.asarray`` runs an eager program compiled
-    of its own."""
-    if isinstance(x, jax.Array) and x.dtype == dtype:
-        return x
-    return jax.device_put(np.asarray(x).astype(np.dtype(dtype), copy=False))
 
 
 def _check_samples(samples, scene):
@@ -218,7 +210,7 @@ def fly_batch(samples, scene: Scene, *, settings: FlightSettings = FlightSetting
               num_steps: int | None = None, compile: str = "auto") -> FlightReport:
     """Fly every path of ``samples [B, M, ndim]`` as one compiled call: reports ``[B]``."""
     compilation.check_mode(compile)
-    samples = _on_device(samples, scene.lower.dtype)
+    samples = device_array(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     vehicle = settings.make_vehicle() if vehicle is None else vehicle
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
@@ -254,14 +246,14 @@ def _payload_args(samples, scene, payloads, settings, gains, num_steps, compile)
     """Checked arguments ``(level, samples, scene, vehicle, gains, settings, n, payloads)`` of
     the payload programs (ValueErrors name the parameter, before anything compiles)."""
     compilation.check_mode(compile)
-    samples = _on_device(samples, scene.lower.dtype)
+    samples = device_array(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     payloads = np.asarray(payloads, dtype=np.float64)
     if payloads.ndim != 1 or not np.all(np.isfinite(payloads)) or np.any(payloads < 0):
         raise ValueError(f"payloads must be a 1-D list of finite masses >= 0 kg; got {payloads}")
     n = horizon(np.asarray(samples), settings) if num_steps is None else int(num_steps)
     return (_level(compile, len(payloads), n), samples, scene, settings.make_vehicle(), gains,
-            settings, n, _on_device(payloads, scene.lower.dtype))
+            settings, n, device_array(payloads, scene.lower.dtype))
 
 
 def _payload_flights(samples, scene, vehicle, gains, settings, num_steps, payloads):
@@ -352,7 +344,7 @@ def fly_monte_carlo(samples, scene: Scene, disturbance: Disturbance, *, num_seed
             or not 0 <= seed < 2**31:
         raise ValueError(f"seed must be an integer in [0, 2^31 - 1]; got {seed!r}")
     check_disturbance(disturbance)
-    samples = _on_device(samples, scene.lower.dtype)
+    samples = device_array(samples, scene.lower.dtype)
     _check_samples(samples, scene)
     if samples.ndim == 2:
         samples = samples[None]

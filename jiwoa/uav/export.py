@@ -118,12 +118,17 @@ def check_export(formats, origin, tolerance: float = DEFAULT_TOLERANCE,
             raise ValueError(f"{NO_ORIGIN} (needed by the {', '.join(GEODETIC_FORMATS)} "
                              "exports; csv alone works without it)")
         return formats, None
-    home = [f for f in formats if f in ("plan", "wpl")]
-    if home and not datum.amsl_known:
-        raise ValueError(f"origin_datum = 'ellipsoid' needs geoid_undulation (metres, h = H + "
-                         f"N) for the {', '.join(home)} export: its home altitude is above "
-                         "mean sea level")
+    _check_home_datum(datum, [f for f in formats if f in ("plan", "wpl")])
     return formats, geodesy.check_origin(origin, "scene origin")
+
+
+def _check_home_datum(datum: Datum, formats: Sequence[str]) -> None:
+    """The ``plan`` and ``wpl`` files carry a home altitude above mean sea level: a ValueError
+    where ``datum`` cannot give one."""
+    if formats and not datum.amsl_known:
+        raise ValueError(f"origin_datum = 'ellipsoid' needs geoid_undulation (metres, h = H + "
+                         f"N) for the {', '.join(formats)} export: its home altitude is above "
+                         "mean sea level")
 
 
 # --------------------------------------------------------------------------- paths
@@ -202,9 +207,7 @@ def chosen_trial(res: PlanResult) -> int | None:
 def _mission(path: ExportedPath, origin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(waypoints geodetic [K, 3], altitudes relative to home [K], home [3]: lat, lon and its
     altitude above mean sea level)."""
-    if not path.datum.amsl_known:
-        raise ValueError("origin_datum = 'ellipsoid' needs geoid_undulation for a mission "
-                         "file: its home altitude is above mean sea level")
+    _check_home_datum(path.datum, ["plan", "wpl"])
     o = path.datum.ellipsoidal_origin(origin)
     geo = geodesy.local_to_geodetic(path.local, o)
     home = geodesy.local_to_geodetic(path.home, o)
@@ -330,6 +333,7 @@ def export_results(results: Mapping[str, PlanResult], scene: Scene, out: str | P
     ``out/export.json`` (the summary, also returned); every file is written atomically.
     Validates everything first (:func:`check_export`)."""
     datum = Datum() if datum is None else datum
+    limits = CostParams() if limits is None else limits
     formats, origin = check_export(formats, origin, tolerance, altitude_2d, datum)
     out = Path(out)
     exported, summary = [], {}
@@ -379,8 +383,8 @@ def export_results(results: Mapping[str, PlanResult], scene: Scene, out: str | P
                      + geojson_altitude(datum),
             "origin": None if origin is None else origin.tolist(),
             "datum": datum.describe(), "warnings": warnings,
-            "max_turn_deg": math.degrees(float((limits or CostParams()).max_turn)),
-            "max_pitch_deg": math.degrees(float((limits or CostParams()).max_pitch)),
+            "max_turn_deg": math.degrees(float(limits.max_turn)),
+            "max_pitch_deg": math.degrees(float(limits.max_pitch)),
             "tolerance": float(tolerance), "safety_radius": float(scene.safety_radius),
             "altitude_2d": float(altitude_2d) if scene.ndim == 2 else None,
             "files": files, "planners": summary}

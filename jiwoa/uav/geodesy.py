@@ -105,11 +105,11 @@ def check_datum(kind: Any = "amsl", undulation: Any = None) -> Datum:
     values (kind in :data:`DATUMS`; undulation None or a finite number of metres within
     +-:data:`MAX_UNDULATION`)."""
     if kind not in DATUMS:
-        raise ValueError(f"origin_datum must be one of {', '.join(DATUMS)}; got {kind!r}")
+        raise ValueError(f"'origin_datum' must be one of {', '.join(DATUMS)}; got {kind!r}")
     if undulation is not None:
         ok = isinstance(undulation, (int, float)) and not isinstance(undulation, bool)
         if not (ok and math.isfinite(undulation) and abs(undulation) <= MAX_UNDULATION):
-            raise ValueError(f"geoid_undulation must be a finite number of metres in "
+            raise ValueError(f"'geoid_undulation' must be a finite number of metres in "
                              f"[-{MAX_UNDULATION:g}, {MAX_UNDULATION:g}]; got {undulation!r}")
         undulation = float(undulation)
     return Datum(str(kind), undulation)

@@ -761,16 +761,11 @@ def decision_bounds(scene: Scene, config: PathConfig,
 
 def _spherical_bounds(scene: Scene, config: PathConfig, params: CostParams):
     n = config.num_waypoints
-    diag = float(np.linalg.norm(np.asarray(scene.upper, dtype=np.float64)[: scene.ndim]
-                                - np.asarray(scene.lower, dtype=np.float64)[: scene.ndim]))
-    reach = SPHERICAL_LENGTH * diag / (n + 1)
-    turn = float(params.max_turn)
-    hi = [np.array([reach, turn] + ([float(params.max_pitch)] if scene.ndim == 3 else []))
-          for _ in range(n)]
-    hi[0][1] = math.pi / 2
-    hi = np.concatenate(hi)
+    leg = [SPHERICAL_LENGTH * scene.diagonal / (n + 1), float(params.max_turn)]
+    hi = np.tile(leg + [float(params.max_pitch)] * (scene.ndim == 3), n)
+    hi[1] = math.pi / 2                       # the first heading: from the start-goal line
     lo = -hi
-    lo[0::scene.ndim] = 0.0
+    lo[0::scene.ndim] = 0.0                   # lengths
     return lo, hi
 
 

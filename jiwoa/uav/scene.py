@@ -85,7 +85,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jiwoa.numerics import resolve_dtype, safe_sqrt
+from jiwoa.numerics import device_array, resolve_dtype, safe_sqrt
 from jiwoa.uav.geodesy import Datum, check_datum
 from jiwoa.uav.dem import (DEFAULT_TILE, Dem, DemError, extent, height as dem_height,
                            host_distance, make_dem, read_raster)
@@ -722,15 +722,8 @@ def cast_scene(scene: Scene, dtype: Any) -> Scene:
     """
     dtype = resolve_dtype(dtype)
 
-    def cast(leaf):
-        arr = np.asarray(leaf)
-        # cast by NumPy (round to nearest even, as XLA's convert) and put on the device as
-        # it is: jnp.asarray runs an eager program compiled of its own
-        if arr.dtype != np.bool_:
-            arr = arr.astype(np.dtype(dtype), copy=False)
-        return jax.device_put(arr)
-
-    return jax.tree_util.tree_map(cast, scene).with_labels(scene)
+    return jax.tree_util.tree_map(lambda leaf: device_array(leaf, dtype),
+                                  scene).with_labels(scene)
 
 
 def _parse_terrain(raw: Mapping, where: str, lower, upper, enabled: bool) -> Terrain:
@@ -991,10 +984,7 @@ def scene_datum(raw: Mapping, where: str = "scene") -> Datum:
     the optional ``geoid_undulation`` N in metres (``h = H + N``). Host-side only, like
     :func:`scene_origin`; :class:`SceneError` naming the key and the accepted values."""
     raw = raw if isinstance(raw, Mapping) else {}
-    kind, n = raw.get("origin_datum", "amsl"), raw.get("geoid_undulation")
-    for key, value in (("origin_datum", (kind, None)), ("geoid_undulation", ("amsl", n))):
-        try:
-            check_datum(*value)
-        except ValueError as err:
-            _fail(where, f"key '{key}' {str(err).split(' ', 1)[1]}")
-    return check_datum(kind, n)
+    try:
+        return check_datum(raw.get("origin_datum", "amsl"), raw.get("geoid_undulation"))
+    except ValueError as err:   # the message starts with the key's name
+        _fail(where, f"key {err}")

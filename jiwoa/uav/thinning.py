@@ -137,13 +137,13 @@ def _band_ok(a: np.ndarray, b: np.ndarray, scene: Scene, step: float) -> np.ndar
     if scene.altitude_reference != "agl":
         z = np.stack([a[:, 2], b[:, 2]], -1)
         return np.all((z >= lo) & (z <= hi), axis=1)
-    ok = np.ones(len(a), dtype=bool)
-    for k in range(len(a)):
-        m = max(2, int(math.ceil(np.linalg.norm(b[k] - a[k]) / step)) + 1)
-        p = a[k] + np.linspace(0.0, 1.0, m)[:, None] * (b[k] - a[k])
-        h = p[:, 2] - host_ground(scene, p[:, 0], p[:, 1])
-        ok[k] = bool(np.all((h >= lo) & (h <= hi)))
-    return ok
+    counts = np.maximum(2, np.ceil(np.linalg.norm(b - a, axis=1) / step).astype(int) + 1)
+    leg = np.repeat(np.arange(len(a)), counts)              # every leg's samples, in one array
+    starts = np.cumsum(counts) - counts
+    t = (np.arange(len(leg)) - starts[leg]) / (counts[leg] - 1)
+    p = a[leg] + t[:, None] * (b - a)[leg]
+    h = p[:, 2] - host_ground(scene, p[:, 0], p[:, 1])
+    return np.logical_and.reduceat((h >= lo) & (h <= hi), starts)
 
 
 def leg_checks(points: Any, scene: Scene, cost: CostParams | None = None,
@@ -154,9 +154,7 @@ def leg_checks(points: Any, scene: Scene, cost: CostParams | None = None,
     cost = CostParams() if cost is None else cost
     pts = np.asarray(points, dtype=np.float64)
     p3 = np.pad(pts, ((0, 0), (0, 3 - pts.shape[1])))
-    diag = float(np.linalg.norm(np.asarray(scene.upper, dtype=np.float64)[:scene.ndim]
-                                - np.asarray(scene.lower, dtype=np.float64)[:scene.ndim]))
-    turn = _turns(p3, TURN_TOLERANCE * diag)
+    turn = _turns(p3, TURN_TOLERANCE * scene.diagonal)
     turn_ok = turn <= float(cost.max_turn)
     legs = len(p3) - 1
     if scene.ndim == 2:
@@ -215,7 +213,7 @@ def thin_certified(points: Any, scene: Scene, tolerance: float = DEFAULT_TOLERAN
 
     first = rdp(p3, tolerance)
     pending = [(int(a), int(b), tolerance) for a, b in zip(first[:-1], first[1:])]
-    accepted: dict = {}              # (a, b) -> tolerance of the legs that keep the radius
+    accepted: dict = {}              # (a, b) -> (tolerance, clearance) of the accepted legs
     refinements = limit_refinements = 0
     while True:
         while pending:               # collisions first (the certified clearance)
@@ -223,7 +221,7 @@ def thin_certified(points: Any, scene: Scene, tolerance: float = DEFAULT_TOLERAN
             again = []
             for (a, b, tol), c in zip(pending, clear):
                 if c >= safety or b - a == 1:
-                    accepted[(a, b)] = tol
+                    accepted[(a, b)] = (tol, float(c))
                     continue
                 refinements += 1
                 again += split(a, b, tol)
@@ -238,10 +236,9 @@ def thin_certified(points: Any, scene: Scene, tolerance: float = DEFAULT_TOLERAN
             break
         for a, b in redo:
             limit_refinements += 1
-            pending += split(a, b, accepted.pop((a, b)))
+            pending += split(a, b, accepted.pop((a, b))[0])
     idx = np.array([legs[0][0]] + [b for _, b in legs])
-    pairs = list(zip(idx[:-1].tolist(), idx[1:].tolist()))
-    clearance = float(_segments_clearance(p3, pairs, scene, rows).min())
+    clearance = min(c for _, c in accepted.values())
     ok = bool(chk.turn_ok.all() and chk.pitch_ok.all() and chk.band_ok.all())
     return Thinning(idx, clearance, polyline_deviation(p3, idx), refinements,
                     limit_refinements, float(chk.turn.max()), float(chk.pitch.max(initial=0.0)),
