@@ -67,9 +67,11 @@ def main():
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--population", type=int, default=50)
     ap.add_argument("--reference-steps", type=int, default=1000)
-    ap.add_argument("--method", default=RefineConfig().method, help="lbfgs or adam")
+    ap.add_argument("--method", default=RefineConfig().method, help="ladder, lbfgs or adam")
     ap.add_argument("--refine-steps", type=int, default=RefineConfig().steps)
     ap.add_argument("--top-k", type=int, default=RefineConfig().top_k)
+    ap.add_argument("--restarts", type=int, default=RefineConfig().restarts)
+    ap.add_argument("--restart-scale", type=float, default=RefineConfig().restart_scale)
     ap.add_argument("--densities", default=",".join(map(str, DENSITIES)),
                     help="comma-separated circle counts (default 6,12,20)")
     ap.add_argument("--save", help="write the per-trial figures to this .npz")
@@ -77,6 +79,10 @@ def main():
                     help="print the table of earlier --save files (one per density) and stop")
     ap.add_argument("--repeats", type=int, default=5,
                     help="interleaved timing runs of plain and refined on one scene")
+    ap.add_argument("--timing-scene", default="12:0", metavar="CIRCLES:SEED",
+                    help="the scene of the interleaved timing (default 12:0)")
+    ap.add_argument("--timing-only", action="store_true",
+                    help="run the interleaved timing alone (no scenes)")
     ap.add_argument("--mode", choices=("2d", "dem"), default="2d")
     ap.add_argument("--budgets", default="10000,30000,100000", help="dem mode: evaluations")
     ap.add_argument("--frames", default="perpendicular,spherical", help="dem mode")
@@ -100,12 +106,13 @@ def main():
                     rows[int(count)] = {k: list(z[f"{count}_{k}"]) for k in _KEYS}
         _table(rows, {})
         return
-    refine = RefineConfig(method=args.method, steps=args.refine_steps, top_k=args.top_k)
+    refine = RefineConfig(method=args.method, steps=args.refine_steps, top_k=args.top_k,
+                          restarts=args.restarts, restart_scale=args.restart_scale)
     print(f"{args.algorithm}, {args.trials} trials x {args.steps} steps x {args.population}, "
           f"refine = {refine}")
     rows = {}
     compile_s = {}
-    for count in (int(c) for c in args.densities.split(",")):
+    for count in ([] if args.timing_only else (int(c) for c in args.densities.split(","))):
         acc = {k: [] for k in _KEYS}
         for seed in range(args.scenes):
             try:
@@ -147,20 +154,22 @@ def main():
                                    else acc[k]).reshape(-1 if k not in _STACKED else
                                                         (len(acc[k]), -1))
             for c, acc in rows.items() for k in _KEYS})
-    _table(rows, compile_s)
+    if rows:
+        _table(rows, compile_s)
     # the time refinement adds, measured apart: plain and refined alternately on one scene
     if args.repeats < 1:
         return
-    scene = parse_scene(scene_raw(DENSITIES[1], 0))
+    t_count, t_seed = (int(v) for v in args.timing_scene.split(":"))
+    scene = parse_scene(scene_raw(t_count, t_seed))
     common = dict(config=CONFIG, cost=COST, population_size=args.population,
-                  num_steps=args.steps, num_trials=args.trials, seed=0)
+                  num_steps=args.steps, num_trials=args.trials, seed=t_seed)
     runs = {"plain": [], "refined": []}
     for _ in range(args.repeats):
         runs["plain"].append(planning.plan(args.algorithm, scene, **common).run_s)
         runs["refined"].append(planning.plan(args.algorithm, scene, refine=refine,
                                              **common).run_s)
     t0, t1 = np.median(runs["plain"]), np.median(runs["refined"])
-    print(f"interleaved timing ({args.repeats} runs each, {DENSITIES[1]} circles, seed 0, "
+    print(f"interleaved timing ({args.repeats} runs each, {t_count} circles, seed {t_seed}, "
           f"{args.trials} trials): plain {t0:.3f} s, refined {t1:.3f} s per batch "
           f"(median), refinement adds {t1 / t0 - 1:+.1%} (target <= +30%)")
 

@@ -36,7 +36,8 @@ optional many-task section under ``[tasks]`` and the scene under ``[scene]`` (se
     [refine]                     # optional: gradient refinement of every trial's best path
     top_k = 1                    # (jiwoa.uav.refine.RefineConfig; the population planners)
     steps = 20
-    method = "lbfgs"             # or "adam"
+    method = "ladder"            # L-BFGS, fixed line search; or "lbfgs" (zoom search), "adam"
+    restarts = 16                # descents around each trial still infeasible (0: none)
 
     [flight]                     # optional: fly the paths (jiwoa.dynamics.feasibility)
     speed = 5.0

@@ -38,7 +38,7 @@ from jiwoa.uav.grid_plan import astar_grid_shape, astar_spacing, occupancy, plan
 from jiwoa.uav.path import (CostParams, PathConfig, PathData, PathTerms, decode, evaluate,
                             path_problem, sample)
 from jiwoa.uav.plan_result import PlanResult
-from jiwoa.uav.refine import RefineConfig, check_refine, refine_trial
+from jiwoa.uav.refine import RefineConfig, check_refine, refine_batch
 from jiwoa.uav.scene import Scene, SceneError, check_endpoint
 
 __all__ = ["PlanResult", "PlanJob", "plan", "plan_job", "plan_astar", "plan_tasks",
@@ -61,10 +61,9 @@ def _plan_program(optimizer, keys, problem, params, config, refine=None):
     terms = jax.vmap(lambda x: evaluate(x, scene, cost, config))(best)
     accepted = jnp.zeros(best.shape[0], bool)
     if refine is not None:      # memetic: polish inside the same program; it returns the terms
-        best, terms, accepted = jax.vmap(
-            lambda b, t, p, f: refine_trial(b, t, p, f, problem.lower, problem.upper, scene,
-                                            cost, config, refine))(
-            best, terms, state.positions, state.fitness)
+        best, terms, accepted = refine_batch(keys, best, terms, state.positions,
+                                             state.fitness, problem.lower, problem.upper,
+                                             scene, cost, config, refine)
     pts, nodes = _geometry(best, scene, config)
     return nodes, trace.curve, terms, pts, accepted
 
