@@ -10,11 +10,12 @@ of them.
 
 from __future__ import annotations
 
-from jiwoa.algorithms import abc, aco, ga, iabc, iga, iwoa, lattice, pso, woa
+from jiwoa.algorithms import abc, aco, cmaes, ga, iabc, iga, iwoa, lattice, pso, woa
 from jiwoa.algorithms._spec import AlgorithmSpec, Range
 
 __all__ = ["AlgorithmSpec", "Range", "names", "get", "register", "label", "canonical",
-           "is_known", "iwoa", "woa", "pso", "ga", "abc", "aco", "lattice", "iabc", "iga"]
+           "is_known", "iwoa", "woa", "pso", "ga", "abc", "aco", "lattice", "iabc", "iga",
+           "cmaes"]
 
 _REGISTRY: dict[str, AlgorithmSpec] = {}
 _ALIASES: dict[str, str] = {}
@@ -70,3 +71,5 @@ def is_known(name: str) -> bool:
 # Table 4.2's seven algorithms, then the improved baselines of the path-planning study (section 6)
 for _module in (iwoa, woa, pso, ga, abc, aco, lattice, iabc, iga):
     register(_module.SPEC)
+# general-purpose solvers beyond the paper (the BBOB yardstick)
+register(cmaes.SPEC)

@@ -53,12 +53,12 @@ Readings and choices fixed here:
 
 Budget: init evaluates N points, every step evaluates exactly N: ``num_evals = N (T + 1)``.
 
-Status: not yet in the algorithm registry (``jiwoa.algorithms.get("cmaes")`` does not find it;
-build it with ``jiwoa.algorithms.cmaes.make``). The registry's contract is that a trial's
-numbers do not depend on the batch it runs in, bit for bit, and that ask/tell equals the
-compiled scan; in float32 this strategy's trials differ in the last bits between a batched and
-an unbatched program (XLA compiles the loop body's linear algebra differently; a single step
-matches, a scan of many does not), and the strategy amplifies an ulp into a different run.
+Batch independence. A trial's numbers do not depend on the batch it runs in, bit for bit (the
+registry's conformance tests), which takes care in a strategy that amplifies an ulp: sums over
+the population and the coordinates are chains of additions in a fixed order (:func:`_sum`), the
+matrix eigh reads is the stored one, and a step is divided by sigma as a multiplication by
+``1 / sigma`` (XLA compiled a division by the broadcast scalar differently in a batched and an
+unbatched program).
 """
 
 from __future__ import annotations
@@ -242,7 +242,7 @@ def sample(mean, sigma, basis, scales, z, diagonal: bool):
     pick = jnp.where(anyin, first, ys.shape[0] - 1)
     u = jnp.take_along_axis(us, pick[None, :, None], axis=0)[0]
     u = jnp.clip(u, 0.0, 1.0)
-    return u, (u - mean[None, :]) / sigma
+    return u, (u - mean[None, :]) * (1.0 / sigma)
 
 
 def _inv_sqrt_apply(v, basis, scales, diagonal: bool):

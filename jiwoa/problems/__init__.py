@@ -20,10 +20,10 @@ import numpy as np
 from jax import lax
 
 from jiwoa.core import Problem
-from jiwoa.problems import functions
+from jiwoa.problems import bbob, functions
 from jiwoa.problems.functions import SPECS
 
-__all__ = ["names", "get", "functions", "stack", "group_by_dimension", "PAPER_FUNCTIONS",
+__all__ = ["names", "get", "functions", "bbob", "stack", "group_by_dimension", "PAPER_FUNCTIONS",
            "SHIFTED_FUNCTIONS", "ROTATED_FUNCTIONS", "GROUPS", "base_of", "Slot", "VARIANTS",
            "family", "family_members", "family_dims", "family_slots", "family_fitness"]
 
