@@ -10,12 +10,12 @@ of them.
 
 from __future__ import annotations
 
-from jiwoa.algorithms import abc, aco, cmaes, ga, iabc, iga, iwoa, lattice, pso, woa
+from jiwoa.algorithms import abc, aco, cmaes, de, ga, iabc, iga, iwoa, lattice, pso, shade, woa
 from jiwoa.algorithms._spec import AlgorithmSpec, Range
 
 __all__ = ["AlgorithmSpec", "Range", "names", "get", "register", "label", "canonical",
            "is_known", "iwoa", "woa", "pso", "ga", "abc", "aco", "lattice", "iabc", "iga",
-           "cmaes"]
+           "cmaes", "de", "shade"]
 
 _REGISTRY: dict[str, AlgorithmSpec] = {}
 _ALIASES: dict[str, str] = {}
@@ -72,4 +72,5 @@ def is_known(name: str) -> bool:
 for _module in (iwoa, woa, pso, ga, abc, aco, lattice, iabc, iga):
     register(_module.SPEC)
 # general-purpose solvers beyond the paper (the BBOB yardstick)
-register(cmaes.SPEC)
+for _module in (cmaes, de, shade):
+    register(_module.SPEC)

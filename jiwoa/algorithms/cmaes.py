@@ -79,14 +79,7 @@ __all__ = ["Config", "Params", "State", "StepInfo", "init", "step", "draw", "str
 RESAMPLES = 4          # resampling rounds for a sample outside the box, before it is clipped
 
 
-def _sum(x, axis=0):
-    """The sum over ``axis`` as a left-to-right chain of additions (an unrolled loop), so the
-    order of the additions is fixed whatever XLA does with a ``reduce`` under ``vmap``."""
-    x = jnp.moveaxis(x, axis, 0)
-    total = x[0]
-    for i in range(1, x.shape[0]):
-        total = total + x[i]
-    return total
+_sum = pop_ops.ordered_sum
 
 
 def default_population(num_dims: int) -> int:

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 
 __all__ = [
+    "ordered_sum",
     "uniform_population",
     "scale_to_box",
     "clip_to_box",
@@ -16,6 +17,17 @@ __all__ = [
     "MoveStats",
     "move_stats",
 ]
+
+
+def ordered_sum(x: jax.Array, axis: int = 0) -> jax.Array:
+    """The sum over ``axis`` as a left-to-right chain of additions (an unrolled loop), so the
+    order of the additions is fixed whatever XLA does with a ``reduce`` under ``vmap``: a trial's
+    result does not depend on the batch it runs in (nor on ask/tell versus the scan)."""
+    x = jnp.moveaxis(x, axis, 0)
+    total = x[0]
+    for i in range(1, x.shape[0]):
+        total = total + x[i]
+    return total
 
 
 def scale_to_box(unit: jax.Array, lower: jax.Array, upper: jax.Array) -> jax.Array:
