@@ -17,6 +17,8 @@ import jax
 from tqdm import tqdm
 
 from jiwoa import compilation
+from jiwoa.experiments.bbob_config import is_bbob, parse_bbob_config
+from jiwoa.experiments.bbob_study import run_bbob
 from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import ConfigError, parse_config
 from jiwoa.experiments.plan import PlanConfigError, check_plan_export, load_plan, run_plan
@@ -88,23 +90,31 @@ def bench_command(args) -> int:
         raw = read_toml(args.config, ConfigError)
         if raw.get("dtype", "float64") == "float64":
             jax.config.update("jax_enable_x64", True)  # before any array is created
-        config = parse_config(raw, args.config)
+        bbob_study = is_bbob(raw)
+        if bbob_study and (args.trials or args.steps):
+            raise ConfigError(f"{args.config}: --trials and --steps do not apply to a BBOB "
+                              "study (its runs are the instances; its steps come from the "
+                              "budget): edit 'instances', 'runs_per_instance' or 'budget'")
+        config = (parse_bbob_config if bbob_study else parse_config)(raw, args.config)
     except OSError as err:
         print(f"jiwoa bench: error: {args.config}: {err}", file=sys.stderr)
         return 2
     except ConfigError as err:
         print(f"jiwoa bench: error: {err}", file=sys.stderr)
         return 2
-    config = dataclasses.replace(config, **_count_overrides(args))
+    if not bbob_study:
+        config = dataclasses.replace(config, **_count_overrides(args))
     if args.compile:
         config = dataclasses.replace(config, compile=args.compile)
     _cache_setup(args)
-    bar = _Progress(config.name, len(config.arms))
+    steps = len(config.arms) * (len(config.dims) if bbob_study else 1)
+    bar = _Progress(config.name, steps)
+    run = run_bbob if bbob_study else run_experiment
     started = time.perf_counter()
     try:
         with compilation.reporter(bar.compile_hook):
-            path = run_experiment(config, args.out, force=args.force,
-                                  progress=lambda label, _resumed: bar.step(label))
+            path = run(config, args.out, force=args.force,
+                       progress=lambda label, _resumed: bar.step(label))
     finally:
         bar.close()
     print(f"wrote {path} ({time.perf_counter() - started:.1f} s)")

@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 
 from jiwoa.uav.scene import band_text, scene_ground, surface_height  # noqa: E402
 
-__all__ = ["convergence_figure", "sweep_figure", "box_figure", "paths_figure", "paths3d_figure",
+__all__ = ["convergence_figure", "sweep_figure", "box_figure", "ecdf_figure", "paths_figure", "paths3d_figure",
            "cost_curves_figure", "flight_figure"]
 
 
@@ -106,6 +106,36 @@ def box_figure(path: str | Path, panels: Mapping[str, Mapping[str, Sequence[floa
     fig.tight_layout()
     path = Path(path)
     return _save_atomic(fig, path)   # (closes the figure)
+
+
+def ecdf_figure(path: str | Path, x: Sequence[float],
+                panels: Mapping[str, Mapping[str, Sequence[float]]], budget: float,
+                title: str = "") -> Path:
+    """COCO-style runtime ECDFs: one panel per group of functions, one step line per arm.
+
+    Args:
+      x: evaluations / D where every curve is given (increasing, log-scaled axis).
+      panels: ``{panel title: {arm label: fractions [len(x)]}}`` (fractions of (run, target)
+        pairs reached).
+      budget: the budget / D, drawn as a vertical line.
+    """
+    fig, axes = _grid(len(panels))
+    for ax, (name, arms) in zip(axes, panels.items()):
+        for label, y in arms.items():
+            ax.step(x, y, where="post", label=label, lw=1.3)
+        ax.axvline(budget, color="0.5", lw=0.8, ls=":")
+        ax.set_xscale("log")
+        ax.set_xlim(1.0, 2.0 * budget)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("evaluations / D")
+        ax.set_ylabel("fraction of (run, target) pairs")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=6, loc="upper left")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save_atomic(fig, path)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -101,6 +101,10 @@ class AlgorithmSpec:
         one sentence for the report's "how each algorithm was tuned" section.
       tuned: the params whose defaults were chosen by measurements on jiwoa's own test
         functions (F1-F9), each with how; empty when every default is the literature's.
+      population_rule: the algorithm's own rule for its population size from the dimension,
+        ``rule(num_dims) -> int`` (CMA-ES: 4 + floor(3 ln D)); None: the library's default of
+        30. Used where no size is given (:meth:`default_population`: the BBOB study,
+        :func:`jiwoa.minimize`).
       family, shared: where several algorithms (or configs of one) can run as ONE compiled
         program with their differences as data: ``shared(config, params) -> (config,
         params)`` gives that program's config and params, and the program's Optimizer is
@@ -122,6 +126,7 @@ class AlgorithmSpec:
     tuned: Mapping[str, str] = dataclasses.field(default_factory=dict)
     family: str = ""
     shared: Callable | None = None
+    population_rule: Callable[[int], int] | None = None
 
     def __post_init__(self):
         for what, names in (("ranges", self.ranges), ("tuned", self.tuned)):
@@ -129,6 +134,11 @@ class AlgorithmSpec:
             if unknown:
                 raise ValueError(f"{what} of algorithm {self.name!r} name unknown params: "
                                  f"{unknown}")
+
+    def default_population(self, num_dims: int) -> int:
+        """The population size this algorithm takes in ``num_dims`` dimensions when none is
+        given: :attr:`population_rule`'s, else 30."""
+        return 30 if self.population_rule is None else int(self.population_rule(int(num_dims)))
 
     @property
     def check_params(self) -> ParamsCheck:

@@ -352,5 +352,6 @@ SPEC = AlgorithmSpec(
     description="(mu/mu_w, lambda)-CMA-ES with restarts (Hansen 2016 tutorial)",
     defaults=("strategy parameters from Hansen's tutorial (2016, Table 1), sigma0 = 0.2 of the "
               "box, termination criteria and their tolerances from its appendix B.3."),
+    population_rule=default_population,
 )
 make = SPEC.make

@@ -108,8 +108,9 @@ import numpy as np
 
 from jiwoa.core import Problem, validate_bounds
 
-__all__ = ["FUNCTIONS", "GROUPS", "MAX_INSTANCE", "Instance", "instance", "stack_instances",
-           "evaluate", "evaluate_batch", "batch_evaluator", "problem", "fitness"]
+__all__ = ["FUNCTIONS", "GROUPS", "MAX_INSTANCE", "SUITE_PEAKS", "Instance", "instance",
+           "stack_instances", "evaluate", "evaluate_batch", "batch_evaluator", "problem",
+           "fitness", "SuiteData", "suite_instance", "suite_fitness", "group_of"]
 
 FUNCTIONS: dict[int, str] = {
     1: "sphere", 2: "ellipsoid", 3: "rastrigin", 4: "bueche_rastrigin", 5: "linear_slope",
@@ -127,6 +128,13 @@ GROUPS: dict[str, tuple[int, ...]] = {
     "weakly-structured": (20, 21, 22, 23, 24),
 }
 MAX_INSTANCE = 100_000
+SUITE_PEAKS = 101   # Gallagher's peaks in the suite layout (f21's 101; f22's 21 are padded)
+
+
+def group_of(fid: int) -> str:
+    """The name of the BBOB group of function ``fid`` (a key of :data:`GROUPS`)."""
+    fid = _check_fid(fid)
+    return next(name for name, fids in GROUPS.items() if fid in fids)
 
 # ----------------------------------------------------------------------------------------------
 # Checks (host, before anything is traced)
@@ -755,3 +763,66 @@ def problem(fid: int, iid: int, dim: int, lower: Any = -5.0, upper: Any = 5.0,
     out = Problem(fitness=fitness(fid), lower=lo, upper=hi, name=f"bbob_f{fid:03d}_d{dim:02d}",
                   data=instance(fid, iid, dim))
     return out if dtype is None else out.with_dtype(dtype)
+
+
+# ----------------------------------------------------------------------------------------------
+# The suite form: every function of one dimension in one program (which one is data)
+
+
+class SuiteData(NamedTuple):
+    """The data of :func:`suite_fitness`: ``index``, the position of the function in the
+    suite's ``fids`` (int32; a scalar that must stay unbatched, so the ``lax.switch`` picks
+    one branch instead of computing all), and the instance in the suite layout
+    (:func:`suite_instance`)."""
+
+    index: Any
+    instance: Instance
+
+
+def suite_instance(fid: int, iid: int, dim: int, dtype: Any = np.float64) -> Instance:
+    """:func:`instance` in the layout every function of ``dim`` shares: Gallagher's fields
+    padded to :data:`SUITE_PEAKS` peaks, so the instances of all 24 functions stack.
+
+    The padding leaves every value unchanged: a padded peak has height 0, so its term
+    ``w_i exp(...)`` is 0 and the maximum over the peaks, which is positive, does not move; the
+    other functions do not read these fields. :func:`suite_fitness` therefore gives
+    :func:`evaluate`'s values bit for bit (tests/test_bbob.py).
+    """
+    inst = instance(fid, iid, dim, dtype)
+    pad = SUITE_PEAKS - np.shape(inst.heights)[0]
+    if pad == 0:
+        return inst
+    dt = inst.x_opt.dtype
+    return inst._replace(peaks=np.concatenate([inst.peaks, np.zeros((pad, dim), dt)]),
+                         scales=np.concatenate([inst.scales, np.zeros((pad, dim), dt)]),
+                         heights=np.concatenate([inst.heights, np.zeros(pad, dt)]))
+
+
+@functools.lru_cache(maxsize=None)
+def suite_fitness(fids: tuple[int, ...]):
+    """The fitness ``(x, SuiteData) -> f`` of the functions ``fids`` (one object per tuple):
+    ``lax.switch(data.index, ...)`` over their evaluators, the instance as data. Under
+    ``lax.map`` over functions and ``vmap`` over instances, trials and points (the index
+    unbatched), each evaluation computes one function; under a ``vmap`` that batches the index,
+    every branch would be computed and selected."""
+    fids = tuple(_check_fid(f) for f in fids)
+    if not fids or len(set(fids)) != len(fids):
+        raise ValueError(f"fids must be distinct function numbers in 1..24; got {fids!r}")
+
+    def branch(fid):
+        def run(x, inst):
+            dim = x.shape[0]
+            consts = {k: jnp.asarray(v, dtype=x.dtype) for k, v in _constants(dim).items()}
+            return _EVALUATORS[fid](x, inst, dim, consts).astype(x.dtype)
+        return run
+
+    branches = [branch(f) for f in fids]
+
+    def run(x, data):
+        inst = Instance(*(jnp.asarray(leaf, dtype=x.dtype) for leaf in data.instance))
+        if len(branches) == 1:
+            return branches[0](x, inst)
+        return jax.lax.switch(jnp.asarray(data.index, jnp.int32), branches, x, inst)
+
+    run.__name__ = "bbob_suite_" + "_".join(str(f) for f in fids)
+    return run
