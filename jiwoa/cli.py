@@ -96,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "accepted, use --no-shifted)")
     rep.add_argument("--no-shifted", action="store_true", help="skip the shifted variants")
     rep.add_argument("--no-plans", action="store_true", help="skip the path-planning studies")
+    rep.add_argument("--no-bbob", action="store_true",
+                     help="skip the BBOB study (configs/bbob.toml; --quick runs it in 5-D on "
+                          "instances 1-5)")
     rep.add_argument("--plan-trials", type=_positive, help="trials per path planner")
     rep.add_argument("--float32", action="store_true", help="run in float32 instead of float64")
     rep.add_argument("--seed", type=int, default=0)

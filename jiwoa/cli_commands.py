@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from jiwoa import compilation
 from jiwoa.experiments.bbob_config import is_bbob, parse_bbob_config
-from jiwoa.experiments.bbob_study import run_bbob
+from jiwoa.experiments.bbob_report import run_bbob
 from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import ConfigError, parse_config
 from jiwoa.experiments.plan import PlanConfigError, check_plan_export, load_plan, run_plan
@@ -172,6 +172,8 @@ def reproduce_command(args) -> int:
         overrides["shifted"] = ()
     if args.no_plans:
         overrides["plans"] = ()
+    if args.no_bbob:
+        overrides["bbob"] = False
     if args.plan_trials:
         overrides["plan_trials"] = args.plan_trials
     settings = dataclasses.replace(base, **overrides)

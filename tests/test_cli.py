@@ -10,7 +10,8 @@ import pytest
 def test_reproduce_quick_subset_writes_a_real_report(tmp_path):
     out = tmp_path / "res"
     cmd = [sys.executable, "-m", "jiwoa.cli", "reproduce", "--quick", "--out", str(out),
-           "--functions", "F8", "--shifted", "F1s", "--trials", "6", "--steps", "60", "--no-plans"]
+           "--functions", "F8", "--shifted", "F1s", "--trials", "6", "--steps", "60", "--no-plans",
+           "--no-bbob"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     text = (out / "REPORT.md").read_text()

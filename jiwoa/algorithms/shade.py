@@ -77,6 +77,9 @@ are never used again). Honest limits of this form:
 
 Budget: init evaluates the N members of the common uniform population; each step evaluates
 exactly the N trials, so ``num_evals = N (T + 1)``.
+
+Longer than 450 lines: the readings above, the fixed-size archive, the success-history
+memories and the optional population reduction belong to one algorithm and are read together.
 """
 
 from __future__ import annotations

@@ -36,14 +36,18 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from jiwoa import algorithms, compilation
+import numpy as np
+
+from jiwoa import algorithms, compilation, stopping
 from jiwoa.experiments import cells
 from jiwoa.experiments.config import ConfigError
 from jiwoa.experiments.study import Arm
 from jiwoa.experiments.toml_values import check_value, read_toml
+from jiwoa.objective import Problem
 from jiwoa.problems import bbob
 
-__all__ = ["BbobConfig", "parse_bbob_config", "load_bbob_config", "is_bbob", "parse_ids"]
+__all__ = ["BbobConfig", "parse_bbob_config", "load_bbob_config", "is_bbob", "parse_ids",
+           "arm_shape"]
 
 _SCALARS = {"name": str, "description": str, "dtype": str, "seed": int, "budget": int,
             "runs_per_instance": int, "reference": str, "compile": str, "suite": str}
@@ -215,10 +219,6 @@ def arm_shape(arm: Arm, dim: int, budget: int):
     population (the ``population_size`` option, else the algorithm's rule) and the most steps
     ``budget x dim`` evaluations allow. ValueError when the budget does not cover the initial
     population and one step."""
-    from jiwoa import stopping
-    from jiwoa.objective import Problem
-    import numpy as np
-
     spec = algorithms.get(arm.algorithm)
     options = dict(arm.options)
     size = options.pop("population_size", None)

@@ -1,23 +1,39 @@
-"""The outputs of a BBOB study (:mod:`jiwoa.experiments.bbob_study`): REPORT.md, results.json,
-table.csv and one ECDF figure per dimension."""
+"""A BBOB study run and written (:func:`run_bbob`, what `jiwoa bench` does with a ``suite =
+"bbob"`` file): REPORT.md, results.json, table.csv and one ECDF figure per dimension, from the
+results of :mod:`jiwoa.experiments.bbob_study`."""
 
 from __future__ import annotations
 
 import csv
 import io
 from pathlib import Path
+from typing import Callable
 
+import jax
 import numpy as np
 
-from jiwoa import algorithms, analysis, compilation, plotting, report
+from jiwoa import algorithms, analysis, compilation, pipeline, plotting, report
 from jiwoa.experiments.bbob_config import BbobConfig
 from jiwoa.experiments.bbob_study import (ECDF_POINTS, TARGETS, ArmResult, ecdf, ert,
-                                          rank_sums, sign_test)
+                                          rank_sums, run_jobs, sign_test)
 from jiwoa.problems import bbob
 
-__all__ = ["write_outputs", "summary_rows", "verdict"]
+__all__ = ["run_bbob", "write_outputs", "summary_rows", "verdict"]
 
 TABLE_TARGETS = (1e1, 1e-1, 1e-2, 1e-3, 1e-5, 1e-8)   # table.csv's ERT targets
+
+
+def run_bbob(config: BbobConfig, out: str | Path, *, force: bool = False,
+             progress: Callable[[str, bool], None] | None = None) -> Path:
+    """Run (or resume) a BBOB study and write its outputs into ``out``; return REPORT.md's
+    path. A float64 study runs inside ``jax.enable_x64(True)``."""
+    with jax.enable_x64(config.dtype == "float64" or bool(jax.config.jax_enable_x64)):
+        try:
+            results, elapsed, resumed = run_jobs(config, out, force=force, progress=progress)
+        except BaseException:   # a failed or interrupted study leaves nothing compiling
+            pipeline.cancel()
+            raise
+        return write_outputs(config, Path(out), results, elapsed, resumed)
 
 
 def _target_index(target: float) -> int:

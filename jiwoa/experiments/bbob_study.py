@@ -43,15 +43,16 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-from jiwoa import analysis, compilation, core, pipeline, report
+from jiwoa import analysis, compilation, core, pipeline
 from jiwoa.experiments.bbob_config import BbobConfig, arm_shape
 from jiwoa.experiments.cells import cell_path, read_cell, write_cell
 from jiwoa.experiments.study import Arm
 from jiwoa.objective import Problem
 from jiwoa.problems import bbob
 
-__all__ = ["TARGETS", "ArmResult", "SuiteJob", "suite_job", "run_bbob", "runtimes", "ert",
-           "ecdf", "suite_program"]
+__all__ = ["TARGETS", "ECDF_POINTS", "ArmResult", "SuiteJob", "suite_job", "run_jobs",
+           "runtimes", "ert", "ecdf", "sign_test", "rank_sums", "suite_program", "suite_keys",
+           "suite_data"]
 
 TARGETS = 10.0 ** np.linspace(2.0, -8.0, 51)   # COCO's 51 targets on f - f_opt
 ECDF_POINTS = 10.0 ** np.linspace(0.0, 7.0, 141)   # evaluations / D where the ECDF is drawn
@@ -254,20 +255,13 @@ def _load(out: Path, label: str, dim: int, fingerprint: str, level: int) -> ArmR
 # Running
 
 
-def run_bbob(config: BbobConfig, out: str | Path, *, force: bool = False,
-             progress: Callable[[str, bool], None] | None = None) -> Path:
-    """Run (or resume) a BBOB study; write REPORT.md, results.json, table.csv and the ECDF
-    figures into ``out``; return REPORT.md's path. A float64 study runs inside
-    ``jax.enable_x64(True)``."""
-    with jax.enable_x64(config.dtype == "float64" or bool(jax.config.jax_enable_x64)):
-        try:
-            return _run(config, Path(out), force, progress)
-        except BaseException:
-            pipeline.cancel()
-            raise
-
-
-def _run(config: BbobConfig, out: Path, force: bool, progress) -> Path:
+def run_jobs(config: BbobConfig, out: str | Path, *, force: bool = False,
+             progress: Callable[[str, bool], None] | None = None):
+    """Run (or resume from ``out/cells``) every (arm, dimension) of a BBOB study:
+    ``(results {(label, dim): ArmResult}, seconds, number resumed)``. Every program that has to
+    run is queued on the background compiler first. Call inside ``jax.enable_x64`` for a
+    float64 study (:func:`jiwoa.experiments.bbob_report.run_bbob` does)."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fingerprint = config.fingerprint()
     started = time.perf_counter()
@@ -292,9 +286,7 @@ def _run(config: BbobConfig, out: Path, force: bool, progress) -> Path:
         else:
             resumed += 1
         results[(arm.label, dim)] = found
-    elapsed = time.perf_counter() - started
-    from jiwoa.experiments import bbob_report
-    return bbob_report.write_outputs(config, out, results, elapsed, resumed)
+    return results, time.perf_counter() - started, resumed
 
 
 def sign_test(a: np.ndarray, b: np.ndarray) -> tuple[int, int, float]:

@@ -11,6 +11,9 @@ and writes one ``REPORT.md`` that holds every section:
 3b. ``coefficients``: WOA and IWOA under both readings of the coefficient vectors A and C on
    all of those functions, and which reading reproduces Table 4.2;
 4. the P_alpha sweep (vmap over P_alpha, every function in one call);
+4b. ``bbob``: every registered algorithm on COCO's BBOB suite (``configs/bbob.toml``: D = 2, 3,
+   5, 10, 20, instances 1-15; ``--quick``: 5-D, instances 1-5), with its runtime ECDFs and the
+   verdict on IWOA;
 5. the four path-planning studies of ``configs/plan_*.toml`` (section 6), with ``jiwoa plan``'s
    runner, each into a folder of its own.
 """
@@ -30,6 +33,8 @@ import numpy as np
 from scipy import stats
 
 from jiwoa import algorithms, pipeline, plotting, problems, report
+from jiwoa.experiments.bbob_config import BbobConfig, load_bbob_config
+from jiwoa.experiments.bbob_report import run_bbob
 from jiwoa.experiments.bench import prefetch_experiment, run_experiment
 from jiwoa.experiments.config import ExperimentConfig, load_config
 from jiwoa.experiments.families import layout_for
@@ -61,11 +66,16 @@ class Settings:
     plan_trials: int | None = None  # override the plan files' num_trials
     plan_tasks: int | None = None  # override the warehouse's number of pick tasks
     compile: str = "auto"  # XLA optimisation level of every program (jiwoa.compilation)
+    bbob: bool = True  # run the BBOB study (configs/bbob.toml)
+    bbob_dims: tuple[int, ...] | None = None  # override its dimensions
+    bbob_instances: tuple[int, ...] | None = None  # override its instances
+    bbob_arms: tuple[str, ...] | None = None  # keep only these arms (labels) of the file
 
     @classmethod
     def quick(cls, **overrides) -> "Settings":
         return dataclasses.replace(cls(num_trials=20, sweep_trials=10, plan_trials=10,
-                                       plan_tasks=20), **overrides)
+                                       plan_tasks=20, bbob_dims=(5,),
+                                       bbob_instances=tuple(range(1, 6))), **overrides)
 
 
 def _configure(name: str, settings: Settings) -> ExperimentConfig | None:
@@ -104,6 +114,26 @@ def _demote(markdown: str, folder: str) -> str:
     return re.sub(r"\]\(([^)/]+\.png)\)", lambda m: f"]({folder}/{m.group(1)})", text)
 
 
+def _bbob_study(settings: Settings) -> BbobConfig | None:
+    """configs/bbob.toml with the settings' dimensions, instances, seed and compile mode (its
+    dtype stays the file's float64: COCO's 1e-8 targets need it); None when skipped."""
+    if not settings.bbob:
+        return None
+    config = load_bbob_config(CONFIG_DIR / "bbob.toml")
+    changes = {"compile": settings.compile}
+    if settings.seed is not None:
+        changes["seed"] = settings.seed
+    if settings.bbob_dims is not None:
+        changes["dims"] = tuple(settings.bbob_dims)
+    if settings.bbob_instances is not None:
+        changes["instances"] = tuple(settings.bbob_instances)
+    if settings.bbob_arms is not None:
+        changes["arms"] = tuple(a for a in config.arms if a.label in settings.bbob_arms)
+        if config.reference not in settings.bbob_arms:
+            changes["reference"] = ""
+    return dataclasses.replace(config, **changes)
+
+
 def _plan_study(name: str, settings: Settings):
     study = load_plan(CONFIG_DIR / f"{name}.toml")
     changes = {"seed": settings.seed} if settings.seed is not None else {}
@@ -126,6 +156,9 @@ def count_steps(settings: Settings) -> int:
         n += 0 if config is None else len(config.arms)
     for name in PLANS if settings.plans is None else settings.plans:
         n += plan_steps(_plan_study(name, settings))
+    bbob = _bbob_study(settings)
+    if bbob is not None:
+        n += len(bbob.arms) * len(bbob.dims)
     return n + 1   # the P_alpha sweep: one call
 
 
@@ -300,6 +333,12 @@ def _reproduce(out, settings, progress, *, force) -> Path:
             sweep[name] = np.median(finals[name] - problems.get(name).optimum, axis=1)
     mean_rank = np.mean([stats.rankdata(v) for v in sweep.values()], axis=0)
     plotting.sweep_figure(out / "p_alpha_sweep.png", SWEEP_VALUES, mean_rank, "P_alpha")
+
+    bbob, bbob_text = _bbob_study(settings), None
+    if bbob is not None:
+        run_bbob(bbob, out / "bbob", force=force,
+                 progress=(lambda label, _done: progress(f"bbob: {label}")) if progress else None)
+        bbob_text = _demote((out / "bbob" / "REPORT.md").read_text(encoding="utf-8"), "bbob")
     elapsed = time.perf_counter() - started
 
     env = report.environment()
@@ -326,6 +365,9 @@ def _reproduce(out, settings, progress, *, force) -> Path:
     lines += ["", f"Best mean rank here: P_alpha = {SWEEP_VALUES[int(np.argmin(mean_rank))]:.1f}; "
               "jiwoa's default is 0.7 (chosen from the 30-trial float64 sweep of "
               "benchmarks/p_alpha_sweep.py).", "", "![sweep](p_alpha_sweep.png)", ""]
+    if bbob_text is not None:
+        head, _, body = bbob_text.partition("\n")
+        lines += [f"{head} (folder `bbob/`)", body, ""]
     for name, (study, text) in plan_sections.items():
         head, _, body = text.partition("\n")
         lines += [f"{head} (folder `{name}/`)", body, ""]
@@ -336,6 +378,7 @@ def _reproduce(out, settings, progress, *, force) -> Path:
         "wall_seconds": elapsed,
         "experiments": {n: {"folder": n, "config": c.resolved()} for n, c in ran.items()},
         "plans": {n: {"folder": n, "config": s.resolved()} for n, (s, _) in plan_sections.items()},
+        "bbob": None if bbob is None else {"folder": "bbob", "config": bbob.resolved()},
         "p_alpha_sweep": {"values": list(SWEEP_VALUES), "trials": settings.sweep_trials,
                           "median_error": sweep, "mean_rank": mean_rank},
     })

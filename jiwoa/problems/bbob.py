@@ -94,6 +94,9 @@ the discontinuities of f7 (rounding at .5), f6 (the sign test z_i x_opt_i > 0) a
 (x x_opt = 25), which random points do not hit. ``dim`` is any integer >= 2: COCO's suite has
 2, 3, 5, 10, 20, 40, and its C code stops at 44 (fixed buffers), where this module continues the
 same generator. ``iid`` is 1..100000 (so every seed stays below 2^31, as COCO's generator needs).
+
+Longer than 450 lines: the 24 functions, COCO's instance generator and the suite layout are one
+definition (split, a function would sit apart from the generator that makes its data).
 """
 
 from __future__ import annotations
