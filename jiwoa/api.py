@@ -16,14 +16,30 @@ from jiwoa import algorithms, compilation, host, sharding, stopping
 from jiwoa.core import box_problem, resolve_dtype, run_trials
 from jiwoa.result import MinimizeResult
 
-__all__ = ["MinimizeResult", "minimize"]
+__all__ = ["MinimizeResult", "minimize", "default_algorithm", "AUTO_SMALL", "AUTO_LARGE",
+           "AUTO_MAX_DIMS"]
+
+# The default of minimize (algorithm="auto"), chosen from the BBOB study (configs/bbob.toml:
+# every algorithm at its defaults on COCO's 24 functions x 15 instances, 2,000 D evaluations;
+# benchmarks/RESULTS.md, section "BBOB"): SHADE leads in 2-D to 5-D (fraction of (run, target)
+# pairs reached 0.87 / 0.81 / 0.77 against CMA-ES's 0.84 / 0.77 / 0.67), CMA-ES from 10-D on
+# (0.62 / 0.56 against 0.61 / 0.43); IWOA, the paper's algorithm, is last from 3-D on.
+AUTO_SMALL = "shade"
+AUTO_LARGE = "cmaes"
+AUTO_MAX_DIMS = 5
+
+
+def default_algorithm(num_dims: int) -> str:
+    """The algorithm ``minimize(algorithm="auto")`` runs in ``num_dims`` dimensions: SHADE up
+    to :data:`AUTO_MAX_DIMS` dimensions, CMA-ES above (the BBOB study's leaders)."""
+    return AUTO_SMALL if int(num_dims) <= AUTO_MAX_DIMS else AUTO_LARGE
 
 
 def minimize(
     fun: Callable,
     bounds: Any,
-    algorithm: str = "iwoa",
-    population_size: int = 30,
+    algorithm: str = "auto",
+    population_size: int | None = None,
     num_steps: int = 500,
     num_trials: int = 1,
     seed: int = 0,
@@ -50,8 +66,12 @@ def minimize(
         (:func:`jiwoa.host.detect_objective`: a function JAX can trace is "jax"; otherwise a
         few probe calls on the host decide between "numpy" and "python").
       bounds: a sequence of ``(low, high)`` pairs, one per dimension.
-      algorithm: a name from ``jiwoa.algorithms.names()``.
-      population_size: whales (or particles, ...) per trial, in [2, 65536].
+      algorithm: a name from ``jiwoa.algorithms.names()``, or ``"auto"`` (default): SHADE
+        up to 5 dimensions, CMA-ES above (:func:`default_algorithm`; chosen from the BBOB
+        study, where they lead; IWOA, the paper's algorithm, is ``algorithm="iwoa"``). The
+        result's ``algorithm`` says which one ran.
+      population_size: whales (or particles, ...) per trial, in [2, 65536]; None (default):
+        the algorithm's own rule (CMA-ES 4 + floor(3 ln D), every other algorithm 30).
       num_steps: iterations T >= 1 (the most a trial takes).
       num_trials: independent trials run as one batch; trial ``i`` uses ``fold_in(key(seed), i)``.
       seed: integer seed.
@@ -83,7 +103,9 @@ def minimize(
       >>> res.fun < 1e-6
       True
     """
-    spec = algorithms.get(algorithm)
+    if not (algorithm == "auto" or algorithms.is_known(algorithm)):
+        raise ValueError(f"unknown algorithm {algorithm!r}; accepted: auto (the default), "
+                         f"{', '.join(algorithms.names())}")
     compilation.check_mode(compile)
     if objective not in host.OBJECTIVES:
         raise ValueError(f"objective must be one of {', '.join(host.OBJECTIVES)}; got "
@@ -97,6 +119,9 @@ def minimize(
     box = box_problem(bounds)   # validates the bounds before anything else is looked at
     if not callable(fun):
         raise TypeError(f"fun must be callable; got {type(fun).__name__}")
+    spec = algorithms.get(default_algorithm(box.num_dims) if algorithm == "auto" else algorithm)
+    if population_size is None:
+        population_size = spec.default_population(box.num_dims)
     optimizer, params = spec.build(population_size=population_size, num_steps=num_steps, **options)
     dt = resolve_dtype(dtype)
     lower, upper = np.asarray(box.lower), np.asarray(box.upper)

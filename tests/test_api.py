@@ -24,7 +24,25 @@ def test_minimize_single_trial_shapes_and_quality():
     assert int(res.num_evals) == 20 * 101
     assert float(res.best_fitness) < 1e-8
     assert np.isclose(res.curve[-1], res.best_fitness)
-    assert res.algorithm == "iwoa"
+    assert res.algorithm == "shade"     # algorithm="auto" in 3 dimensions
+
+
+def test_auto_picks_by_dimension_and_population_rule():
+    """algorithm="auto": SHADE up to 5 dimensions, CMA-ES above, each with its own population
+    rule when population_size is not given; a named algorithm runs as named."""
+    assert [jiwoa.api.default_algorithm(d) for d in (2, 5, 6, 40)] == [
+        "shade", "shade", "cmaes", "cmaes"]
+    res = jiwoa.minimize(sphere, [(-5.0, 5.0)] * 8, num_steps=5)
+    assert res.algorithm == "cmaes" and int(res.num_evals) == (4 + int(3 * np.log(8))) * 6
+    res = jiwoa.minimize(sphere, BOUNDS, num_steps=5)
+    assert res.algorithm == "shade" and int(res.num_evals) == 30 * 6
+    old = jiwoa.minimize(sphere, BOUNDS, algorithm="iwoa", num_steps=5)   # the earlier default
+    opt = jiwoa.algorithms.get("iwoa").make(30, 5)
+    state, _ = jiwoa.run_trials(opt, 0, jiwoa.Problem(sphere, *np.array(BOUNDS).T),
+                                num_trials=1)
+    assert float(old.best_fitness) == float(state.best_fitness[0])
+    with pytest.raises(ValueError, match="accepted: auto"):
+        jiwoa.minimize(sphere, BOUNDS, algorithm="nelder-mead")
 
 
 def test_minimize_many_trials_and_options():
@@ -67,9 +85,10 @@ def _no_compile(fn):
     (dict(num_steps=0), r"num_steps.*>= 1"),
     (dict(num_trials=0), r"num_trials.*>= 1"),
     (dict(algorithm="nope"), r"unknown algorithm 'nope'.*iwoa.*woa"),
-    (dict(p_alpha=1.5), r"p_alpha.*\[0, 1\]"),
-    (dict(b=float("nan")), r"b must be finite"),
-    (dict(weight="cubic"), r"weight.*one of.*adaptive"),
+    (dict(algorithm="iwoa", p_alpha=1.5), r"p_alpha.*\[0, 1\]"),
+    (dict(algorithm="iwoa", b=float("nan")), r"b must be finite"),
+    (dict(algorithm="iwoa", weight="cubic"), r"weight.*one of.*adaptive"),
+    (dict(algorithm="shade", p_max=0.0), r"p_max"),
     (dict(colour="red"), r"unknown option 'colour'"),
     (dict(dtype="int8"), r"dtype"),
     (dict(dtype="float64"), r"JAX_ENABLE_X64"),
