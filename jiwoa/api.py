@@ -21,9 +21,11 @@ __all__ = ["MinimizeResult", "minimize", "default_algorithm", "AUTO_SMALL", "AUT
 
 # The default of minimize (algorithm="auto"), chosen from the BBOB study (configs/bbob.toml:
 # every algorithm at its defaults on COCO's 24 functions x 15 instances, 2,000 D evaluations;
-# benchmarks/RESULTS.md, section "BBOB"): SHADE leads in 2-D to 5-D (fraction of (run, target)
-# pairs reached 0.87 / 0.81 / 0.77 against CMA-ES's 0.84 / 0.77 / 0.67), CMA-ES from 10-D on
-# (0.62 / 0.56 against 0.61 / 0.43); IWOA, the paper's algorithm, is last from 3-D on.
+# benchmarks/RESULTS.md, section 20): the fraction of (run, target) pairs reached in 2-, 3-,
+# 5-D is 0.87 / 0.81 / 0.77 for SHADE, 0.94 / 0.82 / 0.64 for DE, 0.84 / 0.77 / 0.67 for
+# CMA-ES (SHADE leads in 5-D and stays close to DE below, where DE then falls away); in 10-D
+# and 20-D CMA-ES leads (0.62 / 0.55 against SHADE's 0.61 / 0.43). IWOA, the paper's
+# algorithm, is last from 3-D on.
 AUTO_SMALL = "shade"
 AUTO_LARGE = "cmaes"
 AUTO_MAX_DIMS = 5

@@ -12,7 +12,8 @@ from jiwoa.experiments.bench import run_experiment
 from jiwoa.experiments.config import ConfigError, load_config, parse_config
 
 CONFIGS = sorted(p for p in (Path(__file__).parent.parent / "configs").glob("*.toml")
-                 if not p.name.startswith("plan_"))  # plan files: tests/test_uav_planning.py
+                 if not p.name.startswith("plan_")   # plan files: tests/test_uav_planning.py
+                 and p.name != "bbob.toml")           # the BBOB study: tests/test_bbob_study.py
 
 BASE = {"functions": ["F8", "F9"], "algorithms": ["woa", "iwoa"], "num_trials": 4,
         "num_steps": 15, "population_size": 8, "reference": "iwoa"}

@@ -4,7 +4,7 @@ buckets, the ground kind and the altitude reference as data).
 A padded scene (``bucket_scene``) gives the unpadded scene's cost terms bit for bit; the
 ``has_terrain`` and ``agl`` flags, read by ``lax.cond`` inside the program, give the terms of
 the same cost with the branch chosen in Python (the static path the flags replaced) bit for
-bit, and stay real conditionals under ``vmap``; two 3-D scene kinds run ONE compiled planner,
+bit (AGL terms: to float32 rounding, see the test), and stay real conditionals under ``vmap``; two 3-D scene kinds run ONE compiled planner,
 and one tasks program (``compile_count``: the second compiles nothing). Small fixed shapes.
 """
 
@@ -143,9 +143,21 @@ def static_eval(X, scene):
 
 @pytest.mark.parametrize("kind", KINDS_3D)
 def test_data_selected_ground_and_reference_equal_the_static_path(kind):
+    """Bit for bit where the altitude reference is AMSL (the path's AMSL terms are the static
+    expressions themselves). The AGL terms come from a ``lax.cond`` (not computed for AMSL
+    scenes), and XLA may fuse the band's sum inside it otherwise than in the static program:
+    on an AVX-512 CPU one sample of terrain_agl's band differs by one float32 ulp. There the
+    terms agree to float32 rounding."""
     scene = bucket_scene(SCENES[kind])
     X = decisions(scene, 11)
-    assert_same_bits(eval_batch(X, scene, CFG), static_eval(X, scene), f"{kind} data vs static")
+    got, want = eval_batch(X, scene, CFG), static_eval(X, scene)
+    if not SCENES[kind].agl:
+        assert_same_bits(got, want, f"{kind} data vs static")
+        return
+    for name in PathTerms._fields:
+        x, y = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
+        assert x.dtype == y.dtype
+        np.testing.assert_allclose(x, y, rtol=4e-7, atol=0, err_msg=f"{kind}: {name}")
 
 
 def test_flag_conds_stay_conditionals_under_vmap():
