@@ -40,7 +40,7 @@ import numpy as np
 
 from jiwoa import algorithms, compilation, stopping
 from jiwoa.experiments import cells
-from jiwoa.experiments.config import ConfigError
+from jiwoa.experiments.config import ConfigError, parse_arms
 from jiwoa.experiments.study import Arm
 from jiwoa.experiments.toml_values import check_value, read_toml
 from jiwoa.objective import Problem
@@ -163,40 +163,9 @@ def parse_bbob_config(raw: dict, where: str = "<config>") -> BbobConfig:
     out["instances"] = parse_ids(raw.get("instances", "1-15"), "instances", 1,
                                  bbob.MAX_INSTANCE, where)
 
-    arms: list[Arm] = []
-    names = raw.get("algorithms", [])
-    if not isinstance(names, list) or not all(isinstance(a, str) for a in names):
-        raise ConfigError(f"{where}: key 'algorithms' must be a list of names from "
-                          f"{', '.join(algorithms.names())}")
-    for a in names:
-        if not algorithms.is_known(a):
-            raise ConfigError(f"{where}: key 'algorithms': unknown algorithm {a!r}; accepted: "
-                              f"{', '.join(algorithms.names())}")
-        arms.append(Arm(a.lower(), algorithms.canonical(a), {}))
-    tables = raw.get("arms", [])
-    if not isinstance(tables, list):
-        raise ConfigError(f"{where}: key 'arms' must be an array of tables ([[arms]])")
-    for i, table in enumerate(tables):
-        at = f"{where}: arms[{i}]"
-        if not isinstance(table, dict):
-            raise ConfigError(f"{at} must be a table with label, algorithm, options")
-        for key in table:
-            if key not in ("label", "algorithm", "options"):
-                raise ConfigError(f"{at}: unknown key {key!r}; accepted: label, algorithm, "
-                                  "options")
-        algo = table.get("algorithm")
-        if not isinstance(algo, str) or not algorithms.is_known(algo):
-            raise ConfigError(f"{at}: key 'algorithm' must be one of "
-                              f"{', '.join(algorithms.names())}; got {algo!r}")
-        label = table.get("label", algo)
-        if not isinstance(label, str) or not label:
-            raise ConfigError(f"{at}: key 'label' must be a non-empty string")
-        options = table.get("options", {})
-        if not isinstance(options, dict):
-            raise ConfigError(f"{at}: key 'options' must be a table")
-        arms.append(Arm(label, algorithms.canonical(algo), dict(options)))
-    if not arms:
-        raise ConfigError(f"{where}: no arms: give 'algorithms' or [[arms]]")
+    # the registry's name of each algorithm (an alias such as "astar" becomes "lattice")
+    arms = [dataclasses.replace(a, algorithm=algorithms.canonical(a.algorithm))
+            for a in parse_arms(raw, where)]
     labels = [a.label for a in arms]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"{where}: two arms share a label: {labels}")

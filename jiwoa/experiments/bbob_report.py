@@ -15,7 +15,7 @@ import numpy as np
 from jiwoa import algorithms, analysis, compilation, pipeline, plotting, report
 from jiwoa.experiments.bbob_config import BbobConfig
 from jiwoa.experiments.bbob_study import (ECDF_POINTS, TARGETS, ArmResult, ecdf, ert,
-                                          rank_sums, run_jobs, sign_test)
+                                          run_jobs, sign_test)
 from jiwoa.problems import bbob
 
 __all__ = ["run_bbob", "write_outputs", "summary_rows", "verdict"]
@@ -107,7 +107,7 @@ def _tests(config: BbobConfig, results: dict, dim: int) -> tuple[list, dict]:
         if label == ref:
             continue
         other = results[(label, dim)].final_error
-        signs = [rank_sums(mine[k].ravel(), other[k].ravel())
+        signs = [analysis.rank_sum(mine[k].ravel(), other[k].ravel())[1]
                  for k in range(len(config.functions))]
         wins, losses, p = sign_test(mine, other)
         data["versus"][label] = {"better": signs.count("+"), "same": signs.count("="),

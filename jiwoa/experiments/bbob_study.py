@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-from jiwoa import analysis, compilation, core, pipeline
+from jiwoa import compilation, core, pipeline
 from jiwoa.experiments.bbob_config import BbobConfig, arm_shape
 from jiwoa.experiments.cells import cell_path, read_cell, write_cell
 from jiwoa.experiments.study import Arm
@@ -51,7 +51,7 @@ from jiwoa.objective import Problem
 from jiwoa.problems import bbob
 
 __all__ = ["TARGETS", "ECDF_POINTS", "ArmResult", "SuiteJob", "suite_job", "run_jobs",
-           "runtimes", "ert", "ecdf", "sign_test", "rank_sums", "suite_program", "suite_keys",
+           "runtimes", "ert", "ecdf", "sign_test", "suite_program", "suite_keys",
            "suite_data"]
 
 TARGETS = 10.0 ** np.linspace(2.0, -8.0, 51)   # COCO's 51 targets on f - f_opt
@@ -207,14 +207,15 @@ def suite_job(config: BbobConfig, arm: Arm, dim: int) -> SuiteJob:
                     data=bbob.SuiteData(np.int32(0), bbob.suite_instance(
                         config.functions[0], config.instances[0], dim)))
     prepared, params = core.prepare(optimizer, probe, params, dtype)
-    data = suite_data(config.functions, config.instances, dim, dtype)
+    data64 = suite_data(config.functions, config.instances, dim, np.float64)
+    data = bbob.Instance(*(leaf.astype(dtype) for leaf in data64))
     keys = suite_keys(config.seed, config.functions, config.instances, config.runs_per_instance)
     runs = len(config.functions) * config.num_runs
     level = compilation.choose_level(config.compile, "population",
                                      core.batch_work(optimizer, prepared, runs))
     args = (keys, prepared.lower, prepared.upper,
             np.arange(len(config.functions), dtype=np.int32), data, params)
-    f_opt = np.asarray(suite_data(config.functions, config.instances, dim, np.float64).f_opt)
+    f_opt = np.asarray(data64.f_opt)
     return SuiteJob(arm=arm, dim=dim, optimizer=optimizer, params=params, initial=initial,
                     per_step=per_step, level=level, fitness=fitness, args=args, f_opt=f_opt)
 
@@ -297,9 +298,3 @@ def sign_test(a: np.ndarray, b: np.ndarray) -> tuple[int, int, float]:
     n = wins_a + wins_b
     p = 1.0 if n == 0 else float(stats.binomtest(wins_a, n, 0.5).pvalue)
     return wins_a, wins_b, p
-
-
-def rank_sums(a: np.ndarray, b: np.ndarray) -> str:
-    """``"+"``, ``"="`` or ``"-"``: ``a`` significantly lower, indistinguishable or higher
-    (:func:`jiwoa.analysis.rank_sum`, alpha 0.05)."""
-    return analysis.rank_sum(a, b)[1]

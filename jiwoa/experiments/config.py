@@ -44,7 +44,7 @@ from jiwoa.experiments import cells
 from jiwoa.experiments.study import Arm
 from jiwoa.experiments.toml_values import check_value, read_toml
 
-__all__ = ["ExperimentConfig", "load_config", "ConfigError"]
+__all__ = ["ExperimentConfig", "load_config", "parse_arms", "ConfigError"]
 
 PAPER_TABLES = ("", "table_4_1", "table_4_2")
 
@@ -135,6 +135,48 @@ def _parse_stop(raw: Any, where: str) -> tuple:
     return tuple(out)
 
 
+def parse_arms(raw: dict, where: str) -> list[Arm]:
+    """The arms of a study file: its ``algorithms`` (each an arm labelled by its name) then its
+    ``[[arms]]`` tables (label, algorithm, options), checked; ConfigError naming the file and
+    the key otherwise. An algorithm keeps the name the file gives it, lower-cased (an alias
+    stays an alias: result folders keyed by it still resume)."""
+    arms: list[Arm] = []
+    names = raw.get("algorithms", [])
+    if not isinstance(names, list) or not all(isinstance(a, str) for a in names):
+        raise ConfigError(f"{where}: key 'algorithms' must be a list of names from "
+                          f"{', '.join(algorithms.names())}")
+    for a in names:
+        if not algorithms.is_known(a):
+            raise ConfigError(f"{where}: key 'algorithms': unknown algorithm {a!r}; accepted: "
+                              f"{', '.join(algorithms.names())}")
+        arms.append(Arm(a.lower(), a.lower(), {}))
+    tables = raw.get("arms", [])
+    if not isinstance(tables, list):
+        raise ConfigError(f"{where}: key 'arms' must be an array of tables ([[arms]])")
+    for i, table in enumerate(tables):
+        at = f"{where}: arms[{i}]"
+        if not isinstance(table, dict):
+            raise ConfigError(f"{at} must be a table with label, algorithm, options")
+        for key in table:
+            if key not in ("label", "algorithm", "options"):
+                raise ConfigError(f"{at}: unknown key {key!r}; accepted: label, algorithm, "
+                                  "options")
+        algo = table.get("algorithm")
+        if not isinstance(algo, str) or not algorithms.is_known(algo):
+            raise ConfigError(f"{at}: key 'algorithm' must be one of "
+                              f"{', '.join(algorithms.names())}; got {algo!r}")
+        label = table.get("label", algo)
+        if not isinstance(label, str) or not label:
+            raise ConfigError(f"{at}: key 'label' must be a non-empty string")
+        options = table.get("options", {})
+        if not isinstance(options, dict):
+            raise ConfigError(f"{at}: key 'options' must be a table")
+        arms.append(Arm(label, algo.lower(), dict(options)))
+    if not arms:
+        raise ConfigError(f"{where}: no arms: give 'algorithms' or [[arms]]")
+    return arms
+
+
 def load_config(path: str | Path) -> ExperimentConfig:
     """Read and validate an experiment file; raise :class:`ConfigError` on any problem."""
     return parse_config(read_toml(path, ConfigError), str(Path(path)))
@@ -184,40 +226,7 @@ def parse_config(raw: dict, where: str = "<config>") -> ExperimentConfig:
     if len(set(functions)) != len(functions):
         raise ConfigError(f"{where}: key 'functions' lists a function twice")
 
-    arms: list[Arm] = []
-    names = raw.get("algorithms", [])
-    if not isinstance(names, list) or not all(isinstance(a, str) for a in names):
-        raise ConfigError(f"{where}: key 'algorithms' must be a list of names from "
-                          f"{', '.join(algorithms.names())}")
-    for a in names:
-        if not algorithms.is_known(a):
-            raise ConfigError(f"{where}: key 'algorithms': unknown algorithm {a!r}; accepted: "
-                              f"{', '.join(algorithms.names())}")
-        arms.append(Arm(a.lower(), a.lower(), {}))
-    tables = raw.get("arms", [])
-    if not isinstance(tables, list):
-        raise ConfigError(f"{where}: key 'arms' must be an array of tables ([[arms]])")
-    for i, table in enumerate(tables):
-        at = f"{where}: arms[{i}]"
-        if not isinstance(table, dict):
-            raise ConfigError(f"{at} must be a table with label, algorithm, options")
-        for key in table:
-            if key not in ("label", "algorithm", "options"):
-                raise ConfigError(f"{at}: unknown key {key!r}; accepted: label, algorithm, "
-                                  "options")
-        algo = table.get("algorithm")
-        if not isinstance(algo, str) or not algorithms.is_known(algo):
-            raise ConfigError(f"{at}: key 'algorithm' must be one of "
-                              f"{', '.join(algorithms.names())}; got {algo!r}")
-        label = table.get("label", algo)
-        if not isinstance(label, str) or not label:
-            raise ConfigError(f"{at}: key 'label' must be a non-empty string")
-        options = table.get("options", {})
-        if not isinstance(options, dict):
-            raise ConfigError(f"{at}: key 'options' must be a table")
-        arms.append(Arm(label, algo.lower(), dict(options)))
-    if not arms:
-        raise ConfigError(f"{where}: no arms: give 'algorithms' or [[arms]]")
+    arms = parse_arms(raw, where)
     labels = [a.label for a in arms]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"{where}: two arms share a label: {labels}")
