@@ -119,15 +119,17 @@ def _tests(config: BbobConfig, results: dict, dim: int) -> tuple[list, dict]:
     return rows, data
 
 
-def verdict(config: BbobConfig, results: dict) -> list[str]:
-    """Sentences on the reference arm, from the numbers (no fixed text)."""
+def verdict(config: BbobConfig, results: dict, summaries: dict | None = None,
+            tests: dict | None = None) -> list[str]:
+    """Sentences on the reference arm, from the numbers (no fixed text). ``summaries`` and
+    ``tests``: :func:`summary_rows` and the rank tests per dimension, when already computed."""
     ref = config.reference
     if not ref:
         return []
     lines = []
     label = {a.label: _display(a) for a in config.arms}
     for dim in config.dims:
-        rows = summary_rows(config, results, dim)
+        rows = (summaries or {}).get(dim) or summary_rows(config, results, dim)
         order = sorted(rows, key=lambda r: -r["ecdf_end"])
         rank = [r["label"] for r in order].index(ref) + 1
         mine = next(r for r in rows if r["label"] == ref)
@@ -143,7 +145,7 @@ def verdict(config: BbobConfig, results: dict) -> list[str]:
         strong = [g for g in groups if all(groups[g] >= r["groups"][g] for r in rows)]
         if strong:
             text += f" {label[ref]} is the best arm on the {', '.join(strong)} group(s)."
-        _, data = _tests(config, results, dim)
+        data = (tests or {}).get(dim) or _tests(config, results, dim)[1]
         beaten = [l for l, v in data["versus"].items()
                   if v["sign_p"] < 0.05 and v["sign_wins"] > v["sign_losses"]]
         beaten_by = [l for l, v in data["versus"].items()
@@ -182,12 +184,15 @@ def write_outputs(config: BbobConfig, out: Path, results: dict, elapsed: float,
              "budget). ERT is COCO's expected running time: the evaluations of all runs until "
              "each reached the target or the budget, over the number that reached it.", "",
              "Environment: " + ", ".join(f"{k} {v}" for k, v in env.items()), ""]
+    summaries = {dim: summary_rows(config, results, dim) for dim in config.dims}
+    tested = {dim: _tests(config, results, dim) for dim in config.dims}
     if config.reference:
-        lines += ["## Verdict on " + config.reference, ""] + verdict(config, results)
+        lines += ["## Verdict on " + config.reference, ""]
+        lines += verdict(config, results, summaries, {d: t[1] for d, t in tested.items()})
     json_dims = {}
     figures = []
     for dim in config.dims:
-        rows = summary_rows(config, results, dim)
+        rows = summaries[dim]
         lines += [f"## {dim}-D", ""]
         head = ["arm", "population", "steps", "runs <= 1e-2", "runs <= 1e-8",
                 "ECDF at budget", *groups]
@@ -213,7 +218,7 @@ def write_outputs(config: BbobConfig, out: Path, results: dict, elapsed: float,
         for target in (1e-2, 1e-8):
             lines += [f"ERT / D to f - f_opt <= {target:g} (runs that reached it / runs):", ""]
             lines += _ert_table(config, results, dim, target)
-        test_rows, tests = _tests(config, results, dim)
+        test_rows, tests = tested[dim]
         if test_rows:
             lines += [f"Rank tests of {config.reference} against each arm in {dim}-D: per "
                       "function, the Wilcoxon rank-sum test of the final errors over the runs "
