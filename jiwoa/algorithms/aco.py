@@ -309,10 +309,7 @@ def _draw(key: jax.Array, num_ants: int, num_dims: int, dtype) -> tuple[jax.Arra
 def init(config: Config, key, problem, params) -> State:
     """The archive: the N uniform initial points (evaluated: N evaluations)."""
     ants_per_iteration(config)  # a bad ants_per_step is reported before anything compiles
-    positions = pop_ops.uniform_population(key, config.population_size, problem.lower,
-                                           problem.upper)
-    fitness = problem.evaluate(positions)
-    i = jnp.argmin(fitness)
+    positions, fitness, i = pop_ops.initial_population(key, config.population_size, problem)
     return State(positions=positions, fitness=fitness, best_position=positions[i],
                  best_fitness=fitness[i],
                  num_evals=jnp.asarray(config.population_size, jnp.int32),

@@ -198,10 +198,8 @@ def _fresh(mean, sigma, num_dims, history, diagonal, dtype):
 def init(config: Config, key, problem, params: Params) -> State:
     """The common uniform population (N evaluations); the mean starts at its best point."""
     lam = config.population_size
-    positions = pop_ops.uniform_population(key, lam, problem.lower, problem.upper)
-    fitness = problem.evaluate(positions)
+    positions, fitness, i = pop_ops.initial_population(key, lam, problem)
     dtype = positions.dtype
-    i = jnp.argmin(fitness)
     low, width = _unit(problem, dtype)
     d = positions.shape[1]
     st = strategy(d, lam, config.diagonal)

@@ -260,10 +260,7 @@ def mean_finite(values: jax.Array) -> jax.Array:
 def init(config: Config, key, problem, params: Params) -> State:
     """The common uniform initial population (N evaluations)."""
     check_config(config)
-    positions = pop_ops.uniform_population(key, config.population_size, problem.lower,
-                                           problem.upper)
-    fitness = problem.evaluate(positions)
-    i = jnp.argmin(fitness)
+    positions, fitness, i = pop_ops.initial_population(key, config.population_size, problem)
     return State(positions=positions, fitness=fitness, best_position=positions[i],
                  best_fitness=fitness[i],
                  num_evals=jnp.asarray(config.population_size, jnp.int32),

@@ -343,10 +343,8 @@ def init(config: Config, key, problem, params: Params) -> State:
     ``memory_f_init`` and ``memory_cr_init``."""
     check_config(config)
     n, h = config.population_size, memory_size(config)
-    positions = pop_ops.uniform_population(key, n, problem.lower, problem.upper)
+    positions, fitness, i = pop_ops.initial_population(key, n, problem)
     dtype = positions.dtype
-    fitness = problem.evaluate(positions)
-    i = jnp.argmin(fitness)
     return State(positions=positions, fitness=fitness, archive=jnp.zeros_like(positions),
                  archive_size=jnp.asarray(0, jnp.int32),
                  memory_f=jnp.full((h,), params.memory_f_init, dtype),

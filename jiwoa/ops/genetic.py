@@ -350,10 +350,7 @@ def genetic_step(config: GeneticConfig, key, state: GeneticState, problem, param
 def genetic_init(config: GeneticConfig, key, problem, params) -> GeneticState:
     """The common uniform initial population (N evaluations) and its best."""
     check_genetic_config(config)
-    positions = pop_ops.uniform_population(key, config.population_size, problem.lower,
-                                           problem.upper)
-    fitness = problem.evaluate(positions)
-    i = jnp.argmin(fitness)
+    positions, fitness, i = pop_ops.initial_population(key, config.population_size, problem)
     return GeneticState(positions=positions, fitness=fitness, best_position=positions[i],
                         best_fitness=fitness[i],
                         num_evals=jnp.asarray(config.population_size, jnp.int32),

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 __all__ = [
     "ordered_sum",
     "uniform_population",
+    "initial_population",
     "scale_to_box",
     "clip_to_box",
     "update_best",
@@ -44,6 +45,15 @@ def uniform_population(key: jax.Array, population_size: int, lower: jax.Array,
     """
     unit = jax.random.uniform(key, (population_size, lower.shape[0]), lower.dtype)
     return scale_to_box(unit, lower, upper)
+
+
+def initial_population(key: jax.Array, population_size: int, problem):
+    """The common uniform initial population of a problem, evaluated: ``(positions [N, D],
+    fitness [N], best)`` with ``best`` the index of the lowest value (N evaluations; every
+    algorithm that starts from uniform points draws the same ones from the same key)."""
+    positions = uniform_population(key, population_size, problem.lower, problem.upper)
+    fitness = problem.evaluate(positions)
+    return positions, fitness, jnp.argmin(fitness)
 
 
 def clip_to_box(positions: jax.Array, lower: jax.Array, upper: jax.Array) -> jax.Array:
